@@ -1,0 +1,26 @@
+"""``codig_motion`` policy: eps_theta(x_t, y^r, t) trained with Eq. 15."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from torch import Tensor
+
+from lerobot_codig.composition import denoising_loss
+from lerobot_codig.networks.denoiser import ConditionalDenoiser
+from lerobot_codig.policies.codig_motion.configuration_codig_motion import CoDiGMotionConfig
+from lerobot_codig.policies.common.modeling_common import CoDiGPolicyBase, build_denoiser
+
+
+class CoDiGMotionPolicy(CoDiGPolicyBase):
+    """The motion model: a DiT over the action chunk conditioned on proprioception only."""
+
+    config_class = CoDiGMotionConfig
+    name = "codig_motion"
+
+    def _build_model(self, **kwargs: Any) -> ConditionalDenoiser:
+        return build_denoiser(self.config)
+
+    def compute_loss(self, observations: dict[str, Tensor], actions: Tensor, action_is_pad: Tensor | None) -> Tensor:
+        # Eq. 15: || eps_0 - eps_theta(x_t, y^r, t) ||^2
+        return denoising_loss(self.model, self.noise_scheduler, actions, observations, action_is_pad)
