@@ -1,0 +1,1 @@
+"""Data tools: motion-only datasets and scripted demonstrations, written as LeRobotDatasets."""
