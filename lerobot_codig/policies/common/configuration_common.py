@@ -51,7 +51,8 @@ class CoDiGBaseConfig(PreTrainedConfig):
 
     # Vision (used only by types that see cameras).
     vision_backbone: str = "conv"
-    vision_channels: tuple[int, ...] = (32, 64, 128, 128)
+    vision_channels: tuple[int, ...] = (32, 64, 128)
+    vision_patch_size: int = 4  # the conv backbone's patchify stem
     image_feature_dim: int = 64
     image_size: tuple[int, int] = (96, 96)
     pretrained_backbone_weights: str | None = None

@@ -52,6 +52,7 @@ def build_denoiser(config: CoDiGBaseConfig) -> ConditionalDenoiser:
         image_size=tuple(config.image_size),
         vision_backbone=config.vision_backbone,
         vision_channels=tuple(config.vision_channels),
+        vision_patch_size=config.vision_patch_size,
         image_feature_dim=config.image_feature_dim,
         pretrained_backbone_weights=config.pretrained_backbone_weights,
     )

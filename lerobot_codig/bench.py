@@ -1,0 +1,283 @@
+"""The paper's Tables 1 and 2 on MetaWorld, cell by cell, through lerobot-train and lerobot-eval.
+
+A *cell* is (task, row, training seed). Running one:
+
+1. collects the demonstrations it needs with ``codig-collect-metaworld`` (scripted expert, seeds
+   0..N-1, successful episodes only). Motion sets contain the visual demos' own motions plus
+   further ones, as in the paper, where "10 (+40)" motions are the 10 visual demos' motions and 40
+   more;
+2. trains the motion prior(s) it needs (cached, shared between cells of the same task and seed);
+3. trains the row's policy with ``lerobot-train``;
+4. evaluates with ``lerobot-eval --env.type=metaworld_fast`` on the held-out seeds 1000..1049;
+5. writes ``<results>/cells/<task>__<row>__seed<k>.json``: task, row, seeds, data counts,
+   training steps, success rate, episodes, wall times, git commit, machine, the exact commands.
+
+Cells whose JSON exists are skipped, so an interrupted sweep resumes where it stopped.
+``python -m lerobot_codig.bench report`` turns the JSON files into RESULTS.md and plots.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from lerobot_codig.data.collect_metaworld import EVAL_SEED_START
+
+TASKS = ("box-close-v3", "door-open-v3", "door-close-v3", "basketball-v3", "drawer-open-v3", "drawer-close-v3")
+
+
+@dataclass(frozen=True)
+class Scale:
+    """Training and evaluation sizes. ``cpu`` fits one cell in about 20 minutes on 2 cores."""
+
+    preset: str
+    steps: int  # for every trained row (same for all, as the paper's protocol requires)
+    motion_steps: int  # for the motion priors (cheap: no vision)
+    batch_size: int
+    eval_episodes: int = 50
+    eval_batch_size: int = 10
+    episode_length: int = 200
+    image_size: int = 96
+    eval_scheduler: tuple[str, int] = ("DDIM", 10)  # (noise_scheduler_type, num_inference_steps)
+    # DiT x2: a DiT with about as many parameters as CoDiG's prior + guidance (2.70M on `tiny`).
+    dit_x2_overrides: tuple[str, ...] = ("--policy.dit_hidden_dim=184",)
+    # LeRobot diffusion: the smallest UNet; its ResNet-18 trunk (11M) cannot be shrunk.
+    diffusion_overrides: tuple[str, ...] = ("--policy.down_dims=[32,64,128]",)
+
+
+SCALES = {
+    # A few steps and episodes: checks that every stage of a cell runs (seconds, not a result).
+    "smoke": Scale(preset="tiny", steps=4, motion_steps=4, batch_size=8, eval_episodes=2, eval_batch_size=2,
+                   episode_length=16, image_size=32),
+    "cpu": Scale(preset="tiny", steps=1500, motion_steps=3000, batch_size=64),
+    "gpu": Scale(
+        preset="small", steps=20000, motion_steps=20000, batch_size=64, eval_batch_size=25,
+        eval_scheduler=("DDPM", 100),
+        dit_x2_overrides=("--policy.dit_preset=base",),
+        diffusion_overrides=("--policy.down_dims=[256,512,1024]",),
+    ),
+}
+
+
+@dataclass(frozen=True)
+class Row:
+    label: str
+    policy_type: str
+    visual_demos: int = 0
+    motion_demos: int = 0
+    size: str = "base"  # "base" or "x2"
+    pretrain: bool = False  # DiT x2 Pt.: init_from a motion model of the same size
+
+
+ROWS: dict[str, Row] = {
+    "dit": Row("DiT", "codig_dit", visual_demos=10),
+    "dit_x2": Row("DiT x2", "codig_dit", visual_demos=10, size="x2"),
+    "codig": Row("CoDiG", "codig_guidance", visual_demos=10, motion_demos=50),
+    "mm": Row("MM", "codig_motion", motion_demos=50),
+    "diffusion": Row("LeRobot diffusion", "diffusion", visual_demos=10),
+    "codig_m10": Row("CoDiG 10(10)", "codig_guidance", visual_demos=10, motion_demos=10),
+    "codig_m100": Row("CoDiG 10(100)", "codig_guidance", visual_demos=10, motion_demos=100),
+    "dit_x2_pt": Row("DiT x2 Pt.", "codig_dit", visual_demos=10, motion_demos=50, size="x2", pretrain=True),
+    "dit_v50": Row("DiT (50 visual)", "codig_dit", visual_demos=50),
+}
+TABLE1_ROWS = ("dit", "dit_x2", "codig", "mm", "diffusion")
+TABLE2_ROWS = ("codig_m10", "codig", "codig_m100", "mm", "dit_x2_pt", "dit_v50")
+
+
+def bin_path(name: str) -> str:
+    candidate = Path(sys.executable).parent / name
+    return str(candidate) if candidate.exists() else name
+
+
+def git_commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
+                              cwd=Path(__file__).resolve().parent).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def machine() -> dict:
+    cpu = platform.processor()
+    try:
+        cpu = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                   if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    import torch
+
+    return {"cpu": cpu, "cores": os.cpu_count(), "torch": torch.__version__, "python": platform.python_version(),
+            "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None}
+
+
+@dataclass
+class CellRunner:
+    work: Path
+    results: Path
+    scale: Scale
+    device: str = "cpu"
+    commands: list[str] = field(default_factory=list)
+
+    def run(self, command: list[str], log: Path) -> float:
+        log.parent.mkdir(parents=True, exist_ok=True)
+        self.commands.append(" ".join(command))
+        print(f"    $ {' '.join(command)}", flush=True)
+        env = {**os.environ, "HF_HUB_OFFLINE": os.environ.get("HF_HUB_OFFLINE", "1"),
+               "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+        started = time.time()
+        with open(log, "w") as handle:
+            process = subprocess.run(command, stdout=handle, stderr=subprocess.STDOUT, env=env)
+        if process.returncode != 0:
+            raise RuntimeError(f"failed ({process.returncode}): {' '.join(command)}\n{log.read_text()[-3000:]}")
+        return time.time() - started
+
+    # --- artifacts shared between cells ---------------------------------------------------------
+    def dataset(self, task: str, mode: str, episodes: int) -> Path:
+        root = self.work / "data" / task / f"{mode}{episodes}"
+        if not (root / "meta" / "info.json").exists():
+            self.run([bin_path("codig-collect-metaworld"), f"--task={task}", f"--mode={mode}", f"--episodes={episodes}",
+                      "--seed-start=0", f"--image-size={self.scale.image_size}",
+                      "--only-successful", f"--root={root}", f"--repo-id=local/{task}_{mode}{episodes}",
+                      "--overwrite", "--quiet"], self.work / "logs" / f"collect_{task}_{mode}{episodes}.log")
+        return root
+
+    def train(self, policy_type: str, dataset: Path, output: Path, seed: int, steps: int, extra: list[str]) -> Path:
+        final = output / "checkpoints" / "last" / "pretrained_model"
+        if not (final / "model.safetensors").exists():
+            shutil.rmtree(output, ignore_errors=True)
+            self.run([bin_path("lerobot-train"), f"--policy.type={policy_type}", f"--dataset.repo_id=local/{dataset.name}",
+                      f"--dataset.root={dataset}", f"--output_dir={output}", f"--steps={steps}",
+                      f"--batch_size={self.scale.batch_size}", f"--save_freq={steps}", f"--log_freq={max(steps // 20, 1)}",
+                      "--num_workers=0", f"--seed={seed}", f"--policy.device={self.device}", "--policy.push_to_hub=false",
+                      "--wandb.enable=false", *extra], output.parent / f"{output.name}.log")
+        return final
+
+    def codig_options(self) -> list[str]:
+        size = self.scale.image_size
+        return [f"--policy.dit_preset={self.scale.preset}", f"--policy.image_size=[{size},{size}]",
+                f"--policy.scheduler_warmup_steps={min(500, self.scale.steps // 10)}"]
+
+    def prior(self, task: str, motions: int, seed: int, size: str) -> Path:
+        dataset = self.dataset(task, "motion", motions)
+        extra = self.codig_options() + (list(self.scale.dit_x2_overrides) if size == "x2" else [])
+        suffix = "_x2" if size == "x2" else ""
+        return self.train("codig_motion", dataset, self.work / "priors" / task / f"seed{seed}" / f"motion{motions}{suffix}",
+                          seed, self.scale.motion_steps, extra)
+
+    # --- one cell ----------------------------------------------------------------------------
+    def cell(self, task: str, row_name: str, seed: int) -> dict:
+        row = ROWS[row_name]
+        self.commands = []
+        started = time.time()
+        run_dir = self.work / "runs" / task / f"seed{seed}" / row_name
+        if row.policy_type == "codig_motion":
+            checkpoint = self.prior(task, row.motion_demos, seed, row.size)
+        else:
+            visual = self.dataset(task, "visual", row.visual_demos)
+            extra = self.codig_options() if row.policy_type != "diffusion" else [
+                "--policy.pretrained_backbone_weights=null", "--policy.use_group_norm=true", "--policy.horizon=16",
+                "--policy.n_action_steps=8", *self.scale.diffusion_overrides]
+            if row.size == "x2":
+                extra += list(self.scale.dit_x2_overrides)
+            if row.policy_type == "codig_guidance":
+                extra.append(f"--policy.motion_prior_path={self.prior(task, row.motion_demos, seed, row.size)}")
+            if row.pretrain:
+                extra.append(f"--policy.init_from={self.prior(task, row.motion_demos, seed, row.size)}")
+            checkpoint = self.train(row.policy_type, visual, run_dir / "train", seed, self.scale.steps, extra)
+        trained = time.time()
+
+        eval_dir = run_dir / "eval"
+        shutil.rmtree(eval_dir, ignore_errors=True)
+        scheduler, inference_steps = self.scale.eval_scheduler
+        # The same sampler for every row (LeRobot's diffusion has the same two options).
+        sampler = [f"--policy.noise_scheduler_type={scheduler}", f"--policy.num_inference_steps={inference_steps}"]
+        self.run([bin_path("lerobot-eval"), f"--policy.path={checkpoint}", "--env.type=metaworld_fast", f"--env.task={task}",
+                  f"--env.image_size={self.scale.image_size}", f"--env.episode_length={self.scale.episode_length}",
+                  f"--eval.n_episodes={self.scale.eval_episodes}", f"--eval.batch_size={self.scale.eval_batch_size}",
+                  f"--seed={EVAL_SEED_START}", f"--policy.device={self.device}", *sampler, f"--output_dir={eval_dir}"],
+                 run_dir / "eval.log")
+        info = json.loads((eval_dir / "eval_info.json").read_text())
+        overall = info["overall"]
+        params = json.loads((checkpoint / "config.json").read_text())
+        return {
+            "task": task, "row": row_name, "label": row.label, "train_seed": seed, "policy_type": row.policy_type,
+            "visual_demos": row.visual_demos, "motion_demos": row.motion_demos,
+            "demo_seeds": "0..N-1 (successful expert episodes only)",
+            "eval_seeds": [EVAL_SEED_START, EVAL_SEED_START + self.scale.eval_episodes - 1],
+            "training_steps": self.scale.steps if row.policy_type != "codig_motion" else self.scale.motion_steps,
+            "scale": asdict(self.scale), "success_rate": overall["pc_success"], "episodes": overall["n_episodes"],
+            "per_episode_success": info["per_task"][0]["metrics"]["successes"] if info.get("per_task") else None,
+            "train_wall_s": round(trained - started, 1), "eval_wall_s": round(time.time() - trained, 1),
+            "policy_config": {k: params.get(k) for k in ("type", "dit_preset", "dit_hidden_dim", "down_dims", "motion_prior_path", "init_from")},
+            "git_commit": git_commit(), "machine": machine(), "commands": self.commands,
+        }
+
+
+def cell_file(results: Path, task: str, row: str, seed: int) -> Path:
+    return results / "cells" / f"{task}__{row}__seed{seed}.json"
+
+
+def run_sweep(args: argparse.Namespace) -> int:
+    scale = SCALES[args.scale]
+    runner = CellRunner(work=args.work.resolve(), results=args.results.resolve(), scale=scale, device=args.device)
+    cells = [(task, row, seed) for seed in args.seeds for task in args.tasks for row in args.rows]
+    todo = [cell for cell in cells if not cell_file(runner.results, *cell).exists()]
+    print(f"{len(cells) - len(todo)}/{len(cells)} cells done; running {len(todo)}", flush=True)
+    for index, (task, row, seed) in enumerate(todo, start=1):
+        print(f"[{index}/{len(todo)}] {task} / {row} / seed {seed}", flush=True)
+        try:
+            result = runner.cell(task, row, seed)
+        except RuntimeError as error:
+            print(f"    cell failed: {error}", flush=True)
+            if args.stop_on_error:
+                return 1
+            continue
+        target = cell_file(runner.results, task, row, seed)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        temporary = target.with_suffix(".tmp")
+        temporary.write_text(json.dumps(result, indent=2))
+        temporary.rename(target)  # a cell file is either complete or absent
+        print(f"    success {result['success_rate']:.1f}% over {result['episodes']} episodes "
+              f"(train {result['train_wall_s']:.0f} s, eval {result['eval_wall_s']:.0f} s)", flush=True)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    commands = parser.add_subparsers(dest="command", required=True)
+    sweep = commands.add_parser("run", help="run (or resume) a sweep of cells")
+    sweep.add_argument("--tasks", type=lambda s: s.split(","), default=list(TASKS))
+    sweep.add_argument("--rows", type=lambda s: s.split(","), default=list(dict.fromkeys(TABLE1_ROWS + TABLE2_ROWS)))
+    sweep.add_argument("--seeds", type=lambda s: [int(x) for x in s.split(",")], default=[1])
+    sweep.add_argument("--scale", choices=sorted(SCALES), default="cpu")
+    sweep.add_argument("--device", default="cpu")
+    sweep.add_argument("--work", type=Path, default=Path("outputs/bench"))
+    sweep.add_argument("--results", type=Path, default=Path("results/metaworld"))
+    sweep.add_argument("--stop-on-error", action="store_true")
+    report = commands.add_parser("report", help="write RESULTS.md and plots from the cell files")
+    report.add_argument("--results", type=Path, default=Path("results/metaworld"))
+    report.add_argument("--output", type=Path, default=Path("RESULTS.md"))
+    args = parser.parse_args(argv)
+    for row in getattr(args, "rows", []):
+        if row not in ROWS:
+            parser.error(f"--rows: unknown row {row!r}; choose from {sorted(ROWS)}")
+    for task in getattr(args, "tasks", []):
+        if task not in TASKS:
+            parser.error(f"--tasks: {task!r} is not one of the benchmark tasks {list(TASKS)}")
+    if args.command == "run":
+        return run_sweep(args)
+    from lerobot_codig.bench_report import write_report
+
+    return write_report(args.results, args.output)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
