@@ -1,0 +1,197 @@
+"""RESULTS.md and plots from the cell files written by ``python -m lerobot_codig.bench run``.
+
+Every number in the report is read from ``<results>/cells/*.json``; the paper's numbers are the
+published Tables 1 and 2 (RLBench), shown beside the MetaWorld analogue of each task.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+from collections import defaultdict
+from pathlib import Path
+
+from lerobot_codig.bench import ROWS, SCALES, TABLE1_ROWS, TABLE2_ROWS, TASKS
+
+# MetaWorld task -> (RLBench task of the paper, how close the analogue is).
+PAPER_TASK = {
+    "box-close-v3": ("Close Box", "same skill"),
+    "door-open-v3": ("Open Door", "same skill"),
+    "door-close-v3": ("Close Door", "same skill"),
+    "basketball-v3": ("Basketball in Hoop", "same skill"),
+    "drawer-open-v3": ("Open Fridge", "loose: pull an articulated part open"),
+    "drawer-close-v3": ("Close Fridge", "loose: push an articulated part closed"),
+}
+# Success rates (%) as published: Table 1 (DiT, DiT x2, CoDiG, MM) and Table 2.
+PAPER_TABLE1 = {
+    "Close Box": {"dit": 29.33, "dit_x2": 18, "codig": 52, "mm": 33.33},
+    "Open Door": {"dit": 24, "dit_x2": 27.33, "codig": 20.67, "mm": 7.33},
+    "Close Door": {"dit": 2, "dit_x2": 1.33, "codig": 0.67, "mm": 0.67},
+    "Basketball in Hoop": {"dit": 0.66, "dit_x2": 2, "codig": 10, "mm": 2},
+    "Open Fridge": {"dit": 0.66, "dit_x2": 1.33, "codig": 2, "mm": 0},
+    "Close Fridge": {"dit": 53.33, "dit_x2": 52, "codig": 54, "mm": 46},
+}
+PAPER_TABLE2 = {
+    "Close Box": {"codig_m10": 52, "codig": 50.67, "codig_m100": 56.67, "mm": 33.33, "dit_x2_pt": 38.67},
+    "Open Door": {"codig_m10": 20.67, "codig": 18, "codig_m100": 18.67, "mm": 7.33, "dit_x2_pt": 3.33},
+    "Close Door": {"codig_m10": 0.67, "codig": 2, "codig_m100": 2.67, "mm": 0.67, "dit_x2_pt": 2.67},
+    "Basketball in Hoop": {"codig_m10": 10, "codig": 9.33, "codig_m100": 9.33, "mm": 2, "dit_x2_pt": 3.33},
+    "Open Fridge": {"codig_m10": 2, "codig": 0, "codig_m100": 0, "mm": 0, "dit_x2_pt": 2},
+    "Close Fridge": {"codig_m10": 54, "codig": 58.67, "codig_m100": 44, "mm": 46, "dit_x2_pt": 54},
+}
+TABLE2_LABELS = {"codig_m10": "CoDiG 10(10)", "codig": "CoDiG 10(50)", "codig_m100": "CoDiG 10(100)",
+                 "mm": "MM 0(50)", "dit_x2_pt": "DiT x2 Pt. 10(50)", "dit_v50": "DiT 50 visual"}
+
+
+def load_cells(results: Path) -> dict[tuple[str, str], list[dict]]:
+    cells: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    for file in sorted((results / "cells").glob("*.json")):
+        cell = json.loads(file.read_text())
+        cells[(cell["task"], cell["row"])].append(cell)
+    return cells
+
+
+def summary(cells: list[dict]) -> str:
+    if not cells:
+        return "—"
+    rates = [cell["success_rate"] for cell in cells]
+    if len(rates) >= 3:
+        return f"{statistics.mean(rates):.1f} ± {statistics.stdev(rates):.1f} (n={len(rates)})"
+    return " / ".join(f"{rate:.0f}" for rate in rates) + (f" (n={len(rates)})" if len(rates) > 1 else "")
+
+
+def mean_rate(cells: list[dict]) -> float | None:
+    return statistics.mean(cell["success_rate"] for cell in cells) if cells else None
+
+
+def table(cells, rows, labels, paper) -> list[str]:
+    header = "| MetaWorld task | " + " | ".join(labels[row] for row in rows) + " | paper (RLBench analogue): " + \
+        ", ".join(labels[row] for row in rows if row in next(iter(paper.values()))) + " |"
+    lines = [header, "|" + "---|" * (len(rows) + 2)]
+    for task in TASKS:
+        if not any(cells.get((task, row)) for row in rows):
+            continue
+        rlbench, _ = PAPER_TASK[task]
+        ours = [summary(cells.get((task, row), [])) for row in rows]
+        theirs = ", ".join(f"{paper[rlbench][row]:g}" for row in rows if row in paper[rlbench])
+        lines.append(f"| {task} | " + " | ".join(ours) + f" | {rlbench}: {theirs} |")
+    return lines
+
+
+def verdicts(cells) -> list[str]:
+    lines = []
+    for task in TASKS:
+        codig, dit = mean_rate(cells.get((task, "codig"), [])), mean_rate(cells.get((task, "dit"), []))
+        if codig is None or dit is None:
+            continue
+        word = "beats" if codig > dit else ("ties" if codig == dit else "loses to")
+        lines.append(f"- {task}: CoDiG {word} DiT ({codig:.1f}% vs {dit:.1f}%).")
+    return lines
+
+
+def plot(cells, results: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    tasks = [task for task in TASKS if any(cells.get((task, row)) for row in TABLE1_ROWS)]
+    if tasks:
+        figure, axis = plt.subplots(figsize=(max(6, 1.6 * len(tasks)), 3.5))
+        width = 0.8 / len(TABLE1_ROWS)
+        for index, row in enumerate(TABLE1_ROWS):
+            values = [mean_rate(cells.get((task, row), [])) for task in tasks]
+            axis.bar([t + index * width for t in range(len(tasks))], [v or 0 for v in values], width,
+                     label=ROWS[row].label, hatch=None if all(v is not None for v in values) else "//")
+        axis.set_xticks([t + 0.4 - width / 2 for t in range(len(tasks))], tasks, rotation=15)
+        axis.set_ylabel("success (%)")
+        axis.set_title("Table 1 on MetaWorld (10 visual demos)")
+        axis.legend(fontsize=7)
+        figure.tight_layout()
+        figure.savefig(results / "table1.png", dpi=120)
+        written.append("table1.png")
+    tasks = [task for task in TASKS if any(cells.get((task, row)) for row in ("codig_m10", "codig", "codig_m100"))]
+    if tasks:
+        figure, axis = plt.subplots(figsize=(5, 3.5))
+        for task in tasks:
+            points = [(count, mean_rate(cells.get((task, row), []))) for count, row in
+                      ((10, "codig_m10"), (50, "codig"), (100, "codig_m100"))]
+            points = [(x, y) for x, y in points if y is not None]
+            axis.plot([x for x, _ in points], [y for _, y in points], marker="o", label=task)
+        axis.set_xlabel("motion-only demos for the prior")
+        axis.set_ylabel("CoDiG success (%)")
+        axis.set_title("Table 2: scaling the motion data (10 visual demos)")
+        axis.legend(fontsize=7)
+        figure.tight_layout()
+        figure.savefig(results / "table2.png", dpi=120)
+        written.append("table2.png")
+    return written
+
+
+def write_report(results: Path, output: Path) -> int:
+    cells = load_cells(results)
+    every = [cell for group in cells.values() for cell in group]
+    commits = sorted({cell["git_commit"][:10] for cell in every})
+    machines = sorted({f"{cell['machine']['cpu']} ({cell['machine']['cores']} cores, torch {cell['machine']['torch']})" for cell in every})
+    scales = sorted({json.dumps(cell["scale"], sort_keys=True) for cell in every})
+    images = plot(cells, results)
+    relative = results.relative_to(output.parent) if results.is_relative_to(output.parent) else results
+    labels1 = {row: ROWS[row].label for row in TABLE1_ROWS}
+    notes_file = results / "notes.md"
+    lines = [
+        "# Results: the paper's Tables 1 and 2 on MetaWorld, at CPU scale",
+        "",
+        "Generated by `python -m lerobot_codig.bench report` from the cell files in "
+        f"`{relative}/cells/`; do not edit by hand. Success rates in % over 50 evaluation episodes "
+        "(seeds 1000-1049, disjoint from the demonstration seeds 0-999) of `lerobot-eval --env.type=metaworld_fast`.",
+        "With one training seed a cell shows that seed's rate; with three or more, mean ± standard deviation.",
+        "",
+        f"Cells: {len(every)} · commits: {', '.join(commits) or '—'} · machines: {'; '.join(machines) or '—'}",
+        "",
+        "**Scale.** This is far below the paper's: the `tiny` DiT (about 1.3M parameters per network, against "
+        "DiT-small ~90M with five ResNet-18 cameras), one 96x96 camera, "
+        f"{SCALES['cpu'].steps} training steps at batch {SCALES['cpu'].batch_size} (about 100 epochs of 10 demos, "
+        "against 2000 epochs), one training seed to start (the paper: 3 seeds x 50 rollouts), DDIM with 10 steps "
+        f"at evaluation, episodes capped at {SCALES['cpu'].episode_length} steps. "
+        "The GPU configuration is `--scale gpu` (DiT-S, 20k steps, DDPM 100 steps).",
+        "",
+        "## Table 1: 10 visual demos per task",
+        "",
+        *table(cells, TABLE1_ROWS, labels1, PAPER_TABLE1),
+        "",
+        "DiT x2 has about as many parameters as CoDiG's prior + guidance (2.7M). LeRobot's `diffusion` "
+        "keeps its ResNet-18 trunk (11M), the smallest LeRobot allows. Note that the paper's Table 1 CoDiG column "
+        "equals its Table 2 \"10(10)\" column, i.e. its Table 1 CoDiG prior seems to be trained on the 10 demos' "
+        "motions only; here, as specified, Table 1's CoDiG uses the 50-motion prior (the 10(10) variant is in Table 2).",
+        "",
+        *verdicts(cells),
+        "",
+        "## Table 2: scaling the motion-only data (10 visual demos)",
+        "",
+        *table(cells, TABLE2_ROWS, TABLE2_LABELS, PAPER_TABLE2),
+        "",
+        "Motion sets contain the visual demos' own motions plus further expert episodes (seeds 0..N-1), as in the "
+        "paper's 10 (+40) and 10 (+90). \"DiT 50 visual\" answers how many paired demos the motion data is worth.",
+        "",
+    ]
+    for image in images:
+        lines += [f"![{image}]({relative}/{image})", ""]
+    if notes_file.exists():
+        lines += ["## Findings", "", notes_file.read_text().strip(), ""]
+    lines += [
+        "## Regenerate",
+        "",
+        "```bash",
+        "python -m lerobot_codig.bench run --scale cpu            # resumes: skips cells whose JSON exists",
+        "python -m lerobot_codig.bench run --scale cpu --seeds 2,3 # more training seeds",
+        "python -m lerobot_codig.bench report",
+        "```",
+        "",
+        "Each cell file records its exact `lerobot-train` / `lerobot-eval` commands, git commit and machine.",
+        f"Scales used: {'; '.join(scales) or '—'}",
+        "",
+    ]
+    output.write_text("\n".join(lines))
+    print(f"wrote {output} ({len(every)} cells) and {', '.join(images) or 'no plots'}")
+    return 0
