@@ -57,7 +57,7 @@ SCALES = {
     # A few steps and episodes: checks that every stage of a cell runs (seconds, not a result).
     "smoke": Scale(preset="tiny", steps=4, motion_steps=4, batch_size=8, eval_episodes=2, eval_batch_size=2,
                    episode_length=16, image_size=32),
-    "cpu": Scale(preset="tiny", steps=1500, motion_steps=3000, batch_size=64),
+    "cpu": Scale(preset="tiny", steps=1500, motion_steps=1500, batch_size=64),
     "gpu": Scale(
         preset="small", steps=20000, motion_steps=20000, batch_size=64, eval_batch_size=25,
         eval_scheduler=("DDPM", 100),
