@@ -46,7 +46,9 @@ class Scale:
     eval_batch_size: int = 10
     episode_length: int = 200
     image_size: int = 96
-    eval_scheduler: tuple[str, int] = ("DDIM", 10)  # (noise_scheduler_type, num_inference_steps)
+    # The sampler at evaluation, the same for every row (LeRobot's diffusion has the same options).
+    eval_sampler: tuple[str, ...] = (
+        "--policy.noise_scheduler_type=DDIM", "--policy.num_inference_steps=10", "--policy.clip_sample=true")
     # DiT x2: a DiT with about as many parameters as CoDiG's prior + guidance (2.70M on `tiny`).
     dit_x2_overrides: tuple[str, ...] = ("--policy.dit_hidden_dim=184",)
     # LeRobot diffusion: the smallest UNet; its ResNet-18 trunk (11M) cannot be shrunk.
@@ -60,7 +62,8 @@ SCALES = {
     "cpu": Scale(preset="tiny", steps=1500, motion_steps=1500, batch_size=64),
     "gpu": Scale(
         preset="small", steps=20000, motion_steps=20000, batch_size=64, eval_batch_size=25,
-        eval_scheduler=("DDPM", 100),
+        eval_sampler=("--policy.noise_scheduler_type=DDPM", "--policy.num_inference_steps=100",
+                      "--policy.clip_sample=true"),
         dit_x2_overrides=("--policy.dit_preset=base",),
         diffusion_overrides=("--policy.down_dims=[256,512,1024]",),
     ),
@@ -196,13 +199,10 @@ class CellRunner:
 
         eval_dir = run_dir / "eval"
         shutil.rmtree(eval_dir, ignore_errors=True)
-        scheduler, inference_steps = self.scale.eval_scheduler
-        # The same sampler for every row (LeRobot's diffusion has the same two options).
-        sampler = [f"--policy.noise_scheduler_type={scheduler}", f"--policy.num_inference_steps={inference_steps}"]
         self.run([bin_path("lerobot-eval"), f"--policy.path={checkpoint}", "--env.type=metaworld_fast", f"--env.task={task}",
                   f"--env.image_size={self.scale.image_size}", f"--env.episode_length={self.scale.episode_length}",
                   f"--eval.n_episodes={self.scale.eval_episodes}", f"--eval.batch_size={self.scale.eval_batch_size}",
-                  f"--seed={EVAL_SEED_START}", f"--policy.device={self.device}", *sampler, f"--output_dir={eval_dir}"],
+                  f"--seed={EVAL_SEED_START}", f"--policy.device={self.device}", *self.scale.eval_sampler, f"--output_dir={eval_dir}"],
                  run_dir / "eval.log")
         info = json.loads((eval_dir / "eval_info.json").read_text())
         overall = info["overall"]

@@ -57,8 +57,10 @@ class CoDiGBaseConfig(PreTrainedConfig):
     image_size: tuple[int, int] = (96, 96)
     pretrained_backbone_weights: str | None = None
 
-    # Diffusion process (diffusers' schedulers). Defaults give the paper's ancestral sampler
-    # (Eq. 13): variance (1 - alpha_t) ("fixed_large") and no clipping of the predicted x_0.
+    # Diffusion process (diffusers' schedulers). The reverse kernel is the paper's Eq. 13, with
+    # variance 1 - alpha_t ("fixed_large"). The predicted x_0 is clipped to the normalized action
+    # range, as in LeRobot's diffusion policy: without it Eq. 13 amplifies eps errors by
+    # 1/sqrt(alpha_t) (~30 at the last steps of the cosine schedule) and learned samplers diverge.
     noise_scheduler_type: str = "DDPM"
     num_train_timesteps: int = 100
     beta_schedule: str = "squaredcos_cap_v2"
@@ -66,7 +68,7 @@ class CoDiGBaseConfig(PreTrainedConfig):
     beta_end: float = 0.02
     prediction_type: str = "epsilon"
     variance_type: str = "fixed_large"
-    clip_sample: bool = False
+    clip_sample: bool = True
     clip_sample_range: float = 1.0
     num_inference_steps: int | None = None
 

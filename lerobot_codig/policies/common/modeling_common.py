@@ -127,8 +127,14 @@ class CoDiGPolicyBase(PreTrainedPolicy):
                     f"{sorted(batch)}. The policy was trained with inputs {sorted(self.config.input_features)}."
                 )
             value = batch[key]
-            if value.ndim == len(feature.shape) + 1:  # a single step without the time axis
-                value = value.unsqueeze(1)
+            if value.ndim == len(feature.shape) + 1:
+                # A single step without the time axis: repeat it, as the queues do at an episode's start.
+                value = value.unsqueeze(1).expand(-1, self.config.n_obs_steps, *value.shape[1:])
+            if value.shape[1] != self.config.n_obs_steps:
+                raise ValueError(
+                    f"{self.config.type}: '{key}' has {value.shape[1]} observation steps (shape "
+                    f"{tuple(value.shape)}), the policy uses n_obs_steps={self.config.n_obs_steps}."
+                )
             observations[key] = value
         return observations
 
