@@ -33,11 +33,12 @@ class QuickstartPlan:
     motion_demos: int = 50
     image_size: int = 96
     preset: str = "tiny"
-    motion_steps: int = 3000
-    guidance_steps: int = 2000
-    dit_steps: int = 2000
-    batch_size: int = 64
+    motion_steps: int = 1500
+    guidance_steps: int = 1000
+    dit_steps: int = 1000
+    batch_size: int = 32
     eval_episodes: int = 10
+    eval_batch_size: int = 10
     episode_length: int = 200
     # Evaluation samples with DDIM in 10 steps (the training schedule is unchanged).
     eval_inference_steps: int = 10
@@ -46,7 +47,7 @@ class QuickstartPlan:
 
 QUICK = dict(
     visual_demos=3, motion_demos=10, motion_steps=200, guidance_steps=150, dit_steps=150,
-    batch_size=16, eval_episodes=2, episode_length=120,
+    batch_size=16, eval_episodes=2, eval_batch_size=2, episode_length=120,
 )
 
 
@@ -145,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
             run([bin_path("lerobot-eval"), f"--policy.path={checkpoint(output / 'train' / policy_type)}",
                  "--env.type=metaworld_fast", f"--env.task={plan.task}", f"--env.image_size={plan.image_size}",
                  f"--env.episode_length={plan.episode_length}", f"--eval.n_episodes={plan.eval_episodes}",
-                 "--eval.batch_size=1", f"--seed={plan.seed}", "--policy.device=cpu",
+                 f"--eval.batch_size={plan.eval_batch_size}", f"--seed={plan.seed}", "--policy.device=cpu",
                  "--policy.noise_scheduler_type=DDIM", f"--policy.num_inference_steps={plan.eval_inference_steps}",
                  f"--output_dir={eval_dir}"], logs / f"eval_{policy_type}.log")
         overall = json.loads(info_file.read_text())["overall"]
