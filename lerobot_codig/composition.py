@@ -52,6 +52,20 @@ class ComposedDenoiser(nn.Module):
         return prior_noise + self.guidance_scale * guidance_noise
 
 
+def composition_terms(denoiser: Denoiser, scale: float = 1.0) -> list[tuple[Denoiser, float]]:
+    """Eq. 9 unrolled: a (possibly nested) composition as the terms ``(eps_i, w_i)`` of ``sum_i w_i eps_i``.
+
+    ``ComposedDenoiser(ComposedDenoiser(m, g1, w1), g2, w2)`` gives ``[(m, 1), (g1, w1), (g2, w2)]``; a
+    plain denoiser gives itself with weight 1. Composition is linear in the noise predictions, so
+    evaluating the terms together (``networks/stacked.py``) is the same composition.
+    """
+    if isinstance(denoiser, ComposedDenoiser):
+        return composition_terms(denoiser.prior, scale) + composition_terms(
+            denoiser.guidance, scale * denoiser.guidance_scale
+        )
+    return [(denoiser, scale)]
+
+
 def require_epsilon_prediction(scheduler: Any, owner: str = "noise scheduler") -> None:
     """Scores compose by addition only for epsilon prediction (Eq. 2: eps is proportional to the score)."""
     prediction_type = scheduler.config.prediction_type

@@ -69,7 +69,8 @@ def test_two_lerobot_train_runs_then_lerobot_eval(tmp_path):
     assert config["motion_prior_path"] == "lab/box-close-prior" and config["motion_prior_commit"] == "c" * 40
     prior_weights, codig_weights = load_file(prior_folder / "model.safetensors"), load_file(codig_folder / "model.safetensors")
     for key, value in prior_weights.items():  # the frozen prior went through training untouched
-        assert (codig_weights["model.prior." + key.removeprefix("model.")] == value).all(), key
+        if key.startswith("model."):  # not the policy's own training_step counter
+            assert (codig_weights["model.prior." + key.removeprefix("model.")] == value).all(), key
 
     shutil.rmtree(tmp_path / "train_motion")
     shutil.rmtree(cache / "models--lab--box-close-prior")

@@ -18,8 +18,10 @@ class ConditionalDenoiser(nn.Module):
         self.observation_encoder = observation_encoder
         self.dit = dit
 
-    def encode(self, observations: dict[str, Tensor]) -> Tensor:
-        return self.observation_encoder(observations)
+    def encode(self, observations: dict[str, Tensor]) -> Tensor | None:
+        # Everything that depends on the observations only: the encoders and the DiT's observation
+        # projection, so that each denoising step runs only the timestep embedding and the blocks.
+        return self.dit.project_observation(self.observation_encoder(observations))
 
-    def predict_noise(self, noisy_actions: Tensor, timesteps: Tensor, encoding: Tensor) -> Tensor:
+    def predict_noise(self, noisy_actions: Tensor, timesteps: Tensor, encoding: Tensor | None) -> Tensor:
         return self.dit(noisy_actions, timesteps, encoding)

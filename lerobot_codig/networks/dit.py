@@ -143,15 +143,25 @@ class ActionDiT(nn.Module):
         nn.init.zeros_(self.final_layer.linear.weight)
         nn.init.zeros_(self.final_layer.linear.bias)
 
-    def forward(self, noisy_actions: Tensor, timesteps: Tensor, observation_encoding: Tensor | None) -> Tensor:
+    def project_observation(self, observation_encoding: Tensor | None) -> Tensor | None:
+        """The observation part of the conditioning vector. It depends on the observations only, so a
+        sampler computes it once per action chunk (in ``encode``), not once per denoising step."""
+        if self.observation_projection is None:
+            return None
+        return self.observation_projection(observation_encoding)
+
+    def forward(
+        self, noisy_actions: Tensor, timesteps: Tensor, observation_conditioning: Tensor | None
+    ) -> Tensor:
+        """``observation_conditioning`` is :meth:`project_observation` of the observation encoding."""
         if noisy_actions.shape[1:] != (self.horizon, self.action_dim):
             raise ValueError(
                 f"ActionDiT expects noisy actions of shape (batch, {self.horizon}, {self.action_dim}), "
                 f"got {tuple(noisy_actions.shape)}."
             )
         conditioning = self.timestep_embedding(timesteps)
-        if self.observation_projection is not None:
-            conditioning = conditioning + self.observation_projection(observation_encoding)
+        if observation_conditioning is not None:
+            conditioning = conditioning + observation_conditioning
         x = self.action_embedding(noisy_actions) + self.position_embedding
         for block in self.blocks:
             x = block(x, conditioning)

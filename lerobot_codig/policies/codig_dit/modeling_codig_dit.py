@@ -70,6 +70,12 @@ class CoDiGDiTPolicy(CoDiGPolicyBase):
             own_weights[name] = value
         model.load_state_dict(own_weights)
 
-    def compute_loss(self, observations: dict[str, Tensor], actions: Tensor, action_is_pad: Tensor | None) -> Tensor:
+    def compute_loss(
+        self,
+        observations: dict[str, Tensor],
+        actions: Tensor,
+        action_is_pad: Tensor | None,
+        generator: torch.Generator | None = None,
+    ) -> Tensor:
         # Eq. 7: || eps_0 - eps(x_t, y, t) ||^2 with y = all observations.
-        return denoising_loss(self.model, self.noise_scheduler, actions, observations, action_is_pad)
+        return denoising_loss(self.model, self.noise_scheduler, actions, observations, action_is_pad, generator)

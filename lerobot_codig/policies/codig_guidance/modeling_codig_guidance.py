@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import torch
 from lerobot.configs import FeatureType, PreTrainedConfig
 from torch import Tensor, nn
 
@@ -125,7 +126,13 @@ class CoDiGPolicy(CoDiGPolicyBase):
         self.model.prior.eval()
         return self
 
-    def compute_loss(self, observations: dict[str, Tensor], actions: Tensor, action_is_pad: Tensor | None) -> Tensor:
+    def compute_loss(
+        self,
+        observations: dict[str, Tensor],
+        actions: Tensor,
+        action_is_pad: Tensor | None,
+        generator: torch.Generator | None = None,
+    ) -> Tensor:
         return residual_guidance_loss(
             self.model.prior,
             self.model.guidance,
@@ -134,4 +141,5 @@ class CoDiGPolicy(CoDiGPolicyBase):
             observations,
             observation_noise_std=self.config.observation_noise_std,
             action_is_pad=action_is_pad,
+            generator=generator,
         )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import torch
 from torch import Tensor
 
 from lerobot_codig.composition import denoising_loss
@@ -21,6 +22,12 @@ class CoDiGMotionPolicy(CoDiGPolicyBase):
     def _build_model(self, **kwargs: Any) -> ConditionalDenoiser:
         return build_denoiser(self.config)
 
-    def compute_loss(self, observations: dict[str, Tensor], actions: Tensor, action_is_pad: Tensor | None) -> Tensor:
+    def compute_loss(
+        self,
+        observations: dict[str, Tensor],
+        actions: Tensor,
+        action_is_pad: Tensor | None,
+        generator: torch.Generator | None = None,
+    ) -> Tensor:
         # Eq. 15: || eps_0 - eps_theta(x_t, y^r, t) ||^2
-        return denoising_loss(self.model, self.noise_scheduler, actions, observations, action_is_pad)
+        return denoising_loss(self.model, self.noise_scheduler, actions, observations, action_is_pad, generator)

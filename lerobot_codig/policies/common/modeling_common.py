@@ -4,21 +4,50 @@ LeRobot's action-chunking interface (observation/action queues, ``select_action`
 
 from __future__ import annotations
 
+import hashlib
+import sys
 from collections import deque
+from pathlib import Path
 from typing import Any
 
 import torch
 from diffusers import DDIMScheduler, DDPMScheduler
+from huggingface_hub.errors import LocalEntryNotFoundError
+from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.policies.utils import populate_queues
 from lerobot.utils.constants import ACTION, OBS_STATE
+from lerobot.utils.device_utils import resolve_safetensors_device
+from safetensors import SafetensorError
+from safetensors.torch import load_model as load_model_as_safetensor
 from torch import Tensor, nn
 
-from lerobot_codig.composition import require_epsilon_prediction, sample_actions
+from lerobot_codig.composition import composition_terms, require_epsilon_prediction, sample_actions
 from lerobot_codig.networks.denoiser import ConditionalDenoiser
 from lerobot_codig.networks.dit import ActionDiT
 from lerobot_codig.networks.observation_encoder import ObservationEncoder
+from lerobot_codig.networks.stacked import StackedDenoiser, can_stack
+from lerobot_codig.policies.common.checkpoints import (
+    CheckpointNotCachedError,
+    CorruptCheckpointError,
+    non_finite_tensors,
+    not_cached_message,
+    saved_features,
+    unreadable_weights_message,
+)
 from lerobot_codig.policies.common.configuration_common import CoDiGBaseConfig
+
+# A policy buffer (saved in model.safetensors) counting the optimizer steps trained so far.
+TRAINING_STEP_KEY = "training_step"
+
+
+class NonFiniteLossError(FloatingPointError):
+    """The training loss became NaN or infinite; raised before that step's backward pass."""
+
+
+class FeatureMismatchError(ValueError):
+    """The env (or dataset) a checkpoint is used with lacks an input it was trained on, or has another
+    shape."""
 
 
 def make_noise_scheduler(config: CoDiGBaseConfig) -> DDPMScheduler | DDIMScheduler:
@@ -84,20 +113,77 @@ class CoDiGPolicyBase(PreTrainedPolicy):
         config.validate_features()
         self.noise_scheduler = make_noise_scheduler(config)
         self.model = self._build_model(**kwargs)
+        # Training steps done so far. Saved with the weights, so a resumed run goes on counting; it
+        # names the step of a non-finite loss and seeds each step's diffusion noise (_step_generator).
+        self.register_buffer(TRAINING_STEP_KEY, torch.zeros((), dtype=torch.long))
+        self._stacked_sampler: tuple[tuple, StackedDenoiser] | None = None
         self.reset()
 
     @classmethod
-    def from_pretrained(cls, pretrained_name_or_path, **kwargs):
-        # A saved checkpoint carries all its weights: the model must not re-read the checkpoints it
-        # was initialised from (motion_prior_path, init_from), which may no longer exist.
-        return super().from_pretrained(pretrained_name_or_path, loading_checkpoint=True, **kwargs)
+    def from_pretrained(cls, pretrained_name_or_path, *, revision: str | None = None, **kwargs):
+        source = str(pretrained_name_or_path)
+        given = _features_given_to_make_policy()
+        try:
+            if given is not None:  # lerobot-eval / lerobot-train: check the env or dataset first
+                check_features_match(cls.name, source, saved_features(source, revision), *given)
+            # A saved checkpoint carries all its weights: the model must not re-read the checkpoints
+            # it was initialised from (motion_prior_path, init_from), which may no longer exist.
+            return super().from_pretrained(
+                pretrained_name_or_path, revision=revision, loading_checkpoint=True, **kwargs
+            )
+        except CheckpointNotCachedError:
+            raise
+        except LocalEntryNotFoundError as error:
+            raise CheckpointNotCachedError(not_cached_message("policy.path", source, revision)) from error
+
+    @classmethod
+    def _load_as_safetensor(cls, model, model_file: str, map_location: str, strict: bool):
+        """LeRobot's loader, with errors that name the file: unreadable (truncated, corrupted), weights
+        that do not fit the config, missing or unexpected tensors, NaN or infinite values."""
+        try:
+            missing, unexpected = load_model_as_safetensor(
+                model, model_file, strict=False, device=resolve_safetensors_device(map_location)
+            )
+        except (SafetensorError, OSError) as error:
+            folder = str(Path(model_file).parent)
+            raise CorruptCheckpointError(
+                unreadable_weights_message(f"{cls.name} policy.path", folder, model_file, error)
+            ) from error
+        except RuntimeError as error:  # size mismatches
+            raise CorruptCheckpointError(
+                f"{cls.name} policy.path: the weights in {model_file} do not fit the network that its "
+                f"config.json describes: {error}. The checkpoint's files are inconsistent; re-export it."
+            ) from error
+        missing = [key for key in missing if key != TRAINING_STEP_KEY]  # absent from older checkpoints
+        if missing or unexpected:
+            raise CorruptCheckpointError(
+                f"{cls.name} policy.path: {model_file} does not hold the weights of the network that its "
+                f"config.json describes (missing {missing[:5]}{'...' if len(missing) > 5 else ''}, "
+                f"unexpected {unexpected[:5]}{'...' if len(unexpected) > 5 else ''}). "
+                "Re-export the checkpoint."
+            )
+        bad = non_finite_tensors(model.state_dict())
+        if bad:
+            raise CorruptCheckpointError(
+                f"{cls.name} policy.path: {model_file} holds NaN or infinite values in {len(bad)} tensor(s) "
+                f"({bad[:5]}{'...' if len(bad) > 5 else ''}): the file is corrupted, or was saved after "
+                "training diverged. Use an earlier checkpoint."
+            )
+        return model
 
     # --- to be provided by each type -------------------------------------------------------
     def _build_model(self, loading_checkpoint: bool = False, **kwargs: Any) -> nn.Module:
         """``loading_checkpoint`` is True inside ``from_pretrained`` (weights follow from the file)."""
         raise NotImplementedError
 
-    def compute_loss(self, observations: dict[str, Tensor], actions: Tensor, action_is_pad: Tensor | None) -> Tensor:
+    def compute_loss(
+        self,
+        observations: dict[str, Tensor],
+        actions: Tensor,
+        action_is_pad: Tensor | None,
+        generator: torch.Generator | None = None,
+    ) -> Tensor:
+        """The training loss; every random draw (t, eps_0, observation noise) comes from ``generator``."""
         raise NotImplementedError
 
     # --- LeRobot policy interface -----------------------------------------------------------
@@ -111,6 +197,34 @@ class CoDiGPolicyBase(PreTrainedPolicy):
 
     def get_optim_params(self) -> list[nn.Parameter]:
         return [parameter for parameter in self.parameters() if parameter.requires_grad]
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        if mode:
+            self._stacked_sampler = None  # training changes the weights: free the sampling copy
+        return self
+
+    def _sampling_denoiser(self):
+        """The noise model that sampling runs: ``self.model``'s terms ``sum_i w_i eps_i`` with their DiTs
+        stacked into one batched network (``networks/stacked.py``), so that a composed policy's denoising
+        step costs about one DiT's step at batch 1. Falls back to ``self.model`` when the terms are not
+        plain DiT denoisers of one architecture, or in training mode (dropout).
+
+        The stacked weights are copies; they are rebuilt when any source parameter changed (an optimizer
+        step, ``load_state_dict``, ``.to()``) and dropped by ``train()``.
+        """
+        terms = composition_terms(self.model)
+        if self.training or not all(isinstance(denoiser, ConditionalDenoiser) for denoiser, _ in terms):
+            return self.model
+        dits = [denoiser.dit for denoiser, _ in terms]
+        if not can_stack(dits):
+            return self.model
+        key = tuple(scale for _, scale in terms) + tuple(
+            (parameter.data_ptr(), parameter._version) for dit in dits for parameter in dit.parameters()
+        )
+        if self._stacked_sampler is None or self._stacked_sampler[0] != key:
+            self._stacked_sampler = (key, StackedDenoiser(terms))
+        return self._stacked_sampler[1]
 
     def reset(self) -> None:
         """Clear the observation and action queues; called by LeRobot on ``env.reset()``."""
@@ -151,7 +265,7 @@ class CoDiGPolicyBase(PreTrainedPolicy):
         batch_size = next(iter(observations.values())).shape[0]
         action_shape = (batch_size, self.config.horizon, self.config.action_feature.shape[0])
         actions = sample_actions(
-            self.model,
+            self._sampling_denoiser(),
             self.noise_scheduler,
             observations,
             action_shape,
@@ -178,5 +292,156 @@ class CoDiGPolicyBase(PreTrainedPolicy):
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
         action_is_pad = batch.get("action_is_pad") if self.config.do_mask_loss_for_padding else None
-        loss = self.compute_loss(self._observations(batch), batch[ACTION], action_is_pad)
+        generator = None
+        if self.training:
+            with torch.no_grad():
+                self.training_step += 1
+            generator = self._step_generator(int(self.training_step), batch[ACTION].device)
+        loss = self.compute_loss(self._observations(batch), batch[ACTION], action_is_pad, generator)
+        if not bool(torch.isfinite(loss)):
+            # Before backward and the optimizer step: the weights, and every checkpoint written so
+            # far, stay as they were.
+            raise NonFiniteLossError(self._non_finite_loss_message(loss, batch))
         return loss, {}
+
+    def _step_generator(self, step: int, device: torch.device) -> torch.Generator:
+        """The random generator of training step ``step``, seeded by (torch's seed, step, rank).
+
+        Drawing from torch's global generator instead would make a resumed run differ from an
+        uninterrupted one: every new DataLoader iterator draws its base seed from it, so the draws after
+        a resume are shifted. torch's seed is the one lerobot-train sets from ``--seed`` (and restores on
+        ``--resume``); the rank makes each process draw its own noise under ``accelerate launch``.
+        """
+        distributed = torch.distributed.is_available() and torch.distributed.is_initialized()
+        rank = torch.distributed.get_rank() if distributed else 0
+        key = f"{torch.initial_seed()}:{step}:{rank}".encode()
+        seed = int.from_bytes(hashlib.blake2b(key, digest_size=8).digest(), "little") & (2**63 - 1)
+        return torch.Generator(device=device).manual_seed(seed)
+
+    def _non_finite_loss_message(self, loss: Tensor, batch: dict[str, Tensor]) -> str:
+        step = int(self.training_step)
+        if self.training:
+            where = (
+                f"the training loss is {loss.item()} at training step {step} (lerobot-train's step:{step}). "
+                "Training stops before this step's update, so the weights and every checkpoint written so far "
+                "are untouched."
+            )
+        else:
+            where = f"the loss of an evaluation batch is {loss.item()} (after training step {step})."
+        lines = [f"{self.config.type}: {where}", "Batch statistics (after normalization, as the policy saw them):"]
+        for key, value in batch.items():
+            if not torch.is_tensor(value):
+                continue
+            if value.dtype == torch.bool:
+                lines.append(f"  {key}: shape {tuple(value.shape)} true {int(value.sum())}/{value.numel()}")
+                continue
+            if not torch.is_floating_point(value):
+                continue  # bookkeeping (index, episode_index, ...)
+            finite = value[torch.isfinite(value)]
+            stats = (
+                f"min {finite.min().item():.4g} max {finite.max().item():.4g} mean {finite.mean().item():.4g}"
+                if finite.numel()
+                else "no finite value"
+            )
+            lines.append(
+                f"  {key}: shape {tuple(value.shape)} {stats} "
+                f"nan {int(torch.isnan(value).sum())} inf {int(torch.isinf(value).sum())}"
+            )
+        bad = non_finite_tensors({name: p for name, p in self.named_parameters()})
+        if bad:
+            lines.append(
+                f"Parameters: {len(bad)} tensor(s) are already non-finite ({bad[:3]}...): an earlier update "
+                f"(before step {step}) diverged, so a checkpoint written after it is bad too; use an "
+                "earlier one."
+            )
+        else:
+            lines.append("Parameters: all finite (the last checkpoint is a good state).")
+        lines.append(
+            "Fixes: NaN/inf in a batch means bad data or statistics (check the dataset and meta/stats.json); "
+            "otherwise lower --policy.optimizer_lr, or keep --optimizer.grad_clip_norm > 0."
+        )
+        return "\n".join(lines)
+
+
+def _features_given_to_make_policy() -> tuple[dict[str, PolicyFeature], dict[str, str], str] | None:
+    """The features that LeRobot's ``make_policy`` derived from the env (or dataset), if it is our caller.
+
+    ``lerobot-eval`` builds the env, then calls ``make_policy(cfg, env_cfg=...)``, which computes the env's
+    features (``env_to_policy_features``) but hands the policy only the action part of them (in
+    ``cfg.output_features``); LeRobot 0.6.1 checks nothing else about inputs (a missing camera passes
+    its visual check). So ``from_pretrained`` reads them from ``make_policy``'s frame, which lets it fail
+    before the first rollout, with the key named. Returns ``(features, rename_map, description)``, or
+    None when ``from_pretrained`` was called some other way.
+    """
+    frame = sys._getframe(1)
+    for _ in range(6):
+        frame = frame.f_back
+        if frame is None:
+            return None
+        in_factory = frame.f_globals.get("__name__") == "lerobot.policies.factory"
+        if frame.f_code.co_name == "make_policy" and in_factory:
+            local = frame.f_locals
+            features = local.get("features")
+            if not isinstance(features, dict):
+                return None
+            env_cfg, ds_meta = local.get("env_cfg"), local.get("ds_meta")
+            if env_cfg is not None:
+                where = f"env '{getattr(env_cfg, 'type', type(env_cfg).__name__)}'"
+            else:
+                where = f"dataset '{getattr(ds_meta, 'repo_id', '?')}'"
+            return features, dict(local.get("rename_map") or {}), where
+    return None
+
+
+def _describe(feature: PolicyFeature) -> str:
+    return f"{feature.type.name} {tuple(feature.shape)}"
+
+
+def check_features_match(
+    policy_type: str,
+    source: str,
+    saved: dict[str, dict[str, PolicyFeature]],
+    provided: dict[str, PolicyFeature],
+    rename_map: dict[str, str],
+    where: str,
+) -> None:
+    """Every input the checkpoint was trained on must be provided, with the same shape (for cameras,
+    the same channels: images are resized inside the policy), and the action must have the same shape."""
+    provided = {rename_map.get(key, key): feature for key, feature in provided.items()}
+    available = sorted(key for key, feature in provided.items() if feature.type is not FeatureType.ACTION)
+    problems = []
+    for key, feature in saved["input_features"].items():
+        if key not in provided:
+            hint = (
+                "Use an env configuration that renders this camera (e.g. an obs_type with pixels), or map "
+                f"one of its cameras to it with --rename_map='{{\"<env key>\": \"{key}\"}}'."
+                if feature.type is FeatureType.VISUAL
+                else f"Provide it, or map a key to it with --rename_map='{{\"<key>\": \"{key}\"}}'."
+            )
+            problems.append(
+                f"'{key}' ({_describe(feature)}) is missing: the policy was trained on it, and the {where} "
+                f"provides {available}. {hint}"
+            )
+            continue
+        given = provided[key]
+        visual = feature.type is FeatureType.VISUAL
+        same = given.shape[:1] == feature.shape[:1] if visual else given.shape == feature.shape
+        if not same:
+            what = "channels" if visual else "shape"
+            problems.append(
+                f"'{key}' has {what} {tuple(given.shape)} in the {where}, but the policy was trained with "
+                f"{tuple(feature.shape)}. Use an env/dataset with the training data's layout, or retrain."
+            )
+    for key, feature in saved["output_features"].items():
+        given = provided.get(key)
+        if given is not None and given.shape != feature.shape:
+            problems.append(
+                f"'{key}' has shape {tuple(given.shape)} in the {where}, but the policy outputs "
+                f"{tuple(feature.shape)}: it was trained for another action space."
+            )
+    if problems:
+        raise FeatureMismatchError(
+            f"{policy_type} checkpoint {source!r} does not fit the {where} "
+            "(checked before any rollout):\n  - "
+            + "\n  - ".join(problems)
+        )

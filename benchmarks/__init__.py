@@ -1,0 +1,1 @@
+"""Benchmark scripts (see results/benchmarks/README.md)."""
