@@ -158,7 +158,12 @@ def main(argv: list[str] | None = None) -> int:
         rows.append({"policy": policy_type, "data": data_used, "success_rate": overall["pc_success"],
                      "episodes": overall["n_episodes"], "videos": str(eval_dir / "videos")})
 
-    summary = {"plan": asdict(plan), "rows": rows, "wall_time_s": round(time.time() - started, 1)}
+    from lerobot_codig.bench import git_commit, machine
+
+    summary = {"plan": asdict(plan), "rows": rows, "wall_time_s": round(time.time() - started, 1),
+               "command": " ".join(["python -m lerobot_codig.quickstart", *(argv if argv is not None else sys.argv[1:])]),
+               "git_commit": git_commit(), "machine": machine(),
+               "note": "wall time includes the stages run by this invocation only (finished stages are skipped)"}
     (output / "summary.json").write_text(json.dumps(summary, indent=2))
     print()
     print(f"{'policy':<16}{'data used':<26}{'success %':>10}{'episodes':>10}")
