@@ -250,6 +250,56 @@ def run_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def open_loop_fit(args: argparse.Namespace) -> int:
+    """Diagnostic: how well each trained row reproduces its *training* actions, open loop.
+
+    For frames of the task's 10 visual demos, sample a chunk (the cells' evaluation sampler) and
+    compare it with the demonstrated actions in the normalized action space. Below the
+    predict-the-mean baseline means the model fits its data; a row that cannot fit its training
+    data is undertrained, whatever its closed-loop success.
+    """
+    import torch
+    from lerobot.configs import PreTrainedConfig
+    from lerobot.datasets import LeRobotDataset, resolve_delta_timestamps
+    from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+    import lerobot_codig  # noqa: F401  (registers the policy types)
+
+    work, scale = args.work.resolve(), SCALES[args.scale]
+    visual = work / "data" / args.task / "visual10"
+    candidates = {"mm": work / "priors" / args.task / f"seed{args.seed}" / "motion50"}
+    candidates |= {row: work / "runs" / args.task / f"seed{args.seed}" / row / "train" for row in ROWS if row != "mm"}
+    rows = {}
+    for row, run_dir in candidates.items():
+        checkpoint = run_dir / "checkpoints" / "last" / "pretrained_model"
+        if not (checkpoint / "model.safetensors").exists():
+            continue
+        overrides = [flag.removeprefix("--policy.") for flag in scale.eval_sampler]
+        config = PreTrainedConfig.from_pretrained(checkpoint, cli_overrides=[f"--{o}" for o in overrides])
+        policy = get_policy_class(config.type).from_pretrained(checkpoint, config=config)
+        preprocessor, _ = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
+        meta = LeRobotDataset("local/visual10", root=visual).meta
+        dataset = LeRobotDataset("local/visual10", root=visual, delta_timestamps=resolve_delta_timestamps(policy.config, meta))
+        frames = list(range(0, len(dataset), max(len(dataset) // 32, 1)))[:32]
+        batch = preprocessor(torch.utils.data.default_collate([dataset[i] for i in frames]))
+        policy.reset()
+        torch.manual_seed(0)
+        predicted = policy.predict_action_chunk(batch)
+        start = policy.config.n_obs_steps - 1
+        target = batch["action"][:, start : start + predicted.shape[1]]
+        rows[row] = {"normalized_mse": float(((predicted - target) ** 2).mean()),
+                     "mean_baseline_mse": float(((target - target.mean(dim=(0, 1))) ** 2).mean()),
+                     "frames": len(frames), "checkpoint": str(checkpoint)}
+        print(f"{row:<12} open-loop MSE {rows[row]['normalized_mse']:.3f} (predict-the-mean {rows[row]['mean_baseline_mse']:.3f})")
+    result = {"task": args.task, "train_seed": args.seed, "rows": rows, "sampler": list(scale.eval_sampler),
+              "command": args.command_line,
+              "git_commit": git_commit(), "machine": machine()}
+    target_file = args.results / "open_loop" / f"{args.task}__seed{args.seed}.json"
+    target_file.parent.mkdir(parents=True, exist_ok=True)
+    target_file.write_text(json.dumps(result, indent=2))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     commands = parser.add_subparsers(dest="command", required=True)
@@ -265,7 +315,14 @@ def main(argv: list[str] | None = None) -> int:
     report = commands.add_parser("report", help="write RESULTS.md and plots from the cell files")
     report.add_argument("--results", type=Path, default=Path("results/metaworld"))
     report.add_argument("--output", type=Path, default=Path("RESULTS.md"))
+    fit = commands.add_parser("fit", help="diagnostic: open-loop fit of trained rows to their training actions")
+    fit.add_argument("--task", default="box-close-v3", choices=TASKS)
+    fit.add_argument("--seed", type=int, default=1)
+    fit.add_argument("--scale", choices=sorted(SCALES), default="cpu")
+    fit.add_argument("--work", type=Path, default=Path("outputs/bench"))
+    fit.add_argument("--results", type=Path, default=Path("results/metaworld"))
     args = parser.parse_args(argv)
+    args.command_line = " ".join(["python -m lerobot_codig.bench", *(argv if argv is not None else sys.argv[1:])])
     for row in getattr(args, "rows", []):
         if row not in ROWS:
             parser.error(f"--rows: unknown row {row!r}; choose from {sorted(ROWS)}")
@@ -274,6 +331,8 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--tasks: {task!r} is not one of the benchmark tasks {list(TASKS)}")
     if args.command == "run":
         return run_sweep(args)
+    if args.command == "fit":
+        return open_loop_fit(args)
     from lerobot_codig.bench_report import write_report
 
     return write_report(args.results, args.output)

@@ -177,6 +177,20 @@ def write_report(results: Path, output: Path) -> int:
     ]
     for image in images:
         lines += [f"![{image}]({relative}/{image})", ""]
+    fits = sorted((results / "open_loop").glob("*.json"))
+    if fits:
+        lines += ["## Diagnostic: open-loop fit to the training actions", "",
+                  "Normalized-action MSE of sampled chunks against the demonstrated actions on frames of the 10 "
+                  "training demos (`python -m lerobot_codig.bench fit`); below the predict-the-mean baseline means "
+                  "the model fits its own training data.", "",
+                  "| task | seed | " + " | ".join(ROWS[row].label for row in ROWS) + " | predict-the-mean |",
+                  "|" + "---|" * (len(ROWS) + 3)]
+        for file in fits:
+            fit = json.loads(file.read_text())
+            values = [f"{fit['rows'][row]['normalized_mse']:.3f}" if row in fit["rows"] else "—" for row in ROWS]
+            baseline = next(iter(fit["rows"].values()))["mean_baseline_mse"] if fit["rows"] else float("nan")
+            lines.append(f"| {fit['task']} | {fit['train_seed']} | " + " | ".join(values) + f" | {baseline:.3f} |")
+        lines.append("")
     if notes_file.exists():
         lines += ["## Findings", "", notes_file.read_text().strip(), ""]
     lines += [
