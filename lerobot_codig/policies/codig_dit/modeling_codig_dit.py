@@ -5,9 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 import torch
-from torch import Tensor
 
-from lerobot_codig.composition import denoising_loss
 from lerobot_codig.networks.denoiser import ConditionalDenoiser
 from lerobot_codig.policies.codig_dit.configuration_codig_dit import CoDiGDiTConfig
 from lerobot_codig.policies.common.checkpoints import (
@@ -25,7 +23,8 @@ OBSERVATION_INPUT_WEIGHT = "dit.observation_projection.0.weight"
 
 
 class CoDiGDiTPolicy(CoDiGPolicyBase):
-    """One DiT conditioned on proprioception, environment state and cameras together."""
+    """One DiT conditioned on proprioception, environment state and cameras together, trained with
+    the base class's plain denoising loss (Eq. 7)."""
 
     config_class = CoDiGDiTConfig
     name = "codig_dit"
@@ -69,13 +68,3 @@ class CoDiGDiTPolicy(CoDiGPolicyBase):
                 )
             own_weights[name] = value
         model.load_state_dict(own_weights)
-
-    def compute_loss(
-        self,
-        observations: dict[str, Tensor],
-        actions: Tensor,
-        action_is_pad: Tensor | None,
-        generator: torch.Generator | None = None,
-    ) -> Tensor:
-        # Eq. 7: || eps_0 - eps(x_t, y, t) ||^2 with y = all observations.
-        return denoising_loss(self.model, self.noise_scheduler, actions, observations, action_is_pad, generator)

@@ -4,10 +4,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import torch
-from torch import Tensor
-
-from lerobot_codig.composition import denoising_loss
 from lerobot_codig.networks.denoiser import ConditionalDenoiser
 from lerobot_codig.policies.codig_motion.configuration_codig_motion import CoDiGMotionConfig
 from lerobot_codig.policies.common.modeling_common import CoDiGPolicyBase, build_denoiser
@@ -20,14 +16,4 @@ class CoDiGMotionPolicy(CoDiGPolicyBase):
     name = "codig_motion"
 
     def _build_model(self, **kwargs: Any) -> ConditionalDenoiser:
-        return build_denoiser(self.config)
-
-    def compute_loss(
-        self,
-        observations: dict[str, Tensor],
-        actions: Tensor,
-        action_is_pad: Tensor | None,
-        generator: torch.Generator | None = None,
-    ) -> Tensor:
-        # Eq. 15: || eps_0 - eps_theta(x_t, y^r, t) ||^2
-        return denoising_loss(self.model, self.noise_scheduler, actions, observations, action_is_pad, generator)
+        return build_denoiser(self.config)  # trained with the base class's loss, Eq. 15

@@ -22,7 +22,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_model as load_model_as_safetensor
 from torch import Tensor, nn
 
-from lerobot_codig.composition import composition_terms, require_epsilon_prediction, sample_actions
+from lerobot_codig.composition import composition_terms, denoising_loss, require_epsilon_prediction, sample_actions
 from lerobot_codig.networks.denoiser import ConditionalDenoiser
 from lerobot_codig.networks.dit import ActionDiT
 from lerobot_codig.networks.observation_encoder import ObservationEncoder
@@ -183,8 +183,12 @@ class CoDiGPolicyBase(PreTrainedPolicy):
         action_is_pad: Tensor | None,
         generator: torch.Generator | None = None,
     ) -> Tensor:
-        """The training loss; every random draw (t, eps_0, observation noise) comes from ``generator``."""
-        raise NotImplementedError
+        """The training loss; every random draw (t, eps_0, observation noise) comes from ``generator``.
+
+        By default the plain denoising loss: Eq. 7 over all inputs (``codig_dit``), which is Eq. 15
+        when the inputs are proprioception only (``codig_motion``). ``codig_guidance`` overrides it.
+        """
+        return denoising_loss(self.model, self.noise_scheduler, actions, observations, action_is_pad, generator)
 
     # --- LeRobot policy interface -----------------------------------------------------------
     @property
