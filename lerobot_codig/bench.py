@@ -101,11 +101,15 @@ def bin_path(name: str) -> str:
 
 
 def git_commit() -> str:
+    """HEAD of the checkout this module runs from, marked when tracked files differ from it."""
+    here = Path(__file__).resolve().parent
     try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
-                              cwd=Path(__file__).resolve().parent).stdout.strip()
+        head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True, cwd=here).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True,
+                               check=True, cwd=here).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
+    return f"{head} (working tree modified)" if dirty else head
 
 
 def machine() -> dict:
@@ -175,6 +179,16 @@ class CellRunner:
         return self.train("codig_motion", dataset, self.work / "priors" / task / f"seed{seed}" / f"motion{motions}{suffix}",
                           seed, self.scale.motion_steps, extra)
 
+    def evaluate(self, checkpoint: Path, task: str, seed_start: int, episodes: int, extra: list[str], eval_dir: Path) -> dict:
+        """``lerobot-eval`` on ``episodes`` episodes from env seed ``seed_start``; returns its eval_info.json."""
+        shutil.rmtree(eval_dir, ignore_errors=True)
+        self.run([bin_path("lerobot-eval"), f"--policy.path={checkpoint}", "--env.type=metaworld_fast", f"--env.task={task}",
+                  f"--env.image_size={self.scale.image_size}", f"--env.episode_length={self.scale.episode_length}",
+                  f"--eval.n_episodes={episodes}", f"--eval.batch_size={min(self.scale.eval_batch_size, episodes)}",
+                  f"--seed={seed_start}", f"--policy.device={self.device}", *self.scale.eval_sampler, *extra,
+                  f"--output_dir={eval_dir}"], eval_dir.parent / f"{eval_dir.name}.log")
+        return json.loads((eval_dir / "eval_info.json").read_text())
+
     # --- one cell ----------------------------------------------------------------------------
     def cell(self, task: str, row_name: str, seed: int) -> dict:
         row = ROWS[row_name]
@@ -197,14 +211,7 @@ class CellRunner:
             checkpoint = self.train(row.policy_type, visual, run_dir / "train", seed, self.scale.steps, extra)
         trained = time.time()
 
-        eval_dir = run_dir / "eval"
-        shutil.rmtree(eval_dir, ignore_errors=True)
-        self.run([bin_path("lerobot-eval"), f"--policy.path={checkpoint}", "--env.type=metaworld_fast", f"--env.task={task}",
-                  f"--env.image_size={self.scale.image_size}", f"--env.episode_length={self.scale.episode_length}",
-                  f"--eval.n_episodes={self.scale.eval_episodes}", f"--eval.batch_size={self.scale.eval_batch_size}",
-                  f"--seed={EVAL_SEED_START}", f"--policy.device={self.device}", *self.scale.eval_sampler, f"--output_dir={eval_dir}"],
-                 run_dir / "eval.log")
-        info = json.loads((eval_dir / "eval_info.json").read_text())
+        info = self.evaluate(checkpoint, task, EVAL_SEED_START, self.scale.eval_episodes, [], run_dir / "eval")
         overall = info["overall"]
         params = json.loads((checkpoint / "config.json").read_text())
         return {
@@ -247,6 +254,67 @@ def run_sweep(args: argparse.Namespace) -> int:
         temporary.rename(target)  # a cell file is either complete or absent
         print(f"    success {result['success_rate']:.1f}% over {result['episodes']} episodes "
               f"(train {result['train_wall_s']:.0f} s, eval {result['eval_wall_s']:.0f} s)", flush=True)
+    return 0
+
+
+# Validation seeds for choices made after training (the guidance scale): inside the demonstration
+# range 0..999, above every demo set's seeds (0..N-1 plus failed attempts, well under 200), and never
+# the evaluation seeds 1000-1049 the tables report.
+VALIDATION_SEEDS = range(500, EVAL_SEED_START)
+
+
+def guidance_scale_study(args: argparse.Namespace) -> int:
+    """Success of a trained CoDiG cell against the guidance scale w of Eq. 14, on validation seeds.
+
+    w = 1 is the paper's composition (Bayes' rule); w = 0 samples the frozen prior alone (the MM
+    row's policy); w between them weakens a guidance model that may push the prior's samples off
+    the states it knows. Resumable: scales already in the result file are skipped.
+    """
+    scale = SCALES[args.scale]
+    runner = CellRunner(work=args.work.resolve(), results=args.results.resolve(), scale=scale, device=args.device)
+    row = ROWS[args.row]
+    if row.policy_type != "codig_guidance":
+        raise SystemExit(f"--row={args.row} is a {row.policy_type} row; the guidance scale exists only for "
+                         f"codig_guidance rows: {[name for name, r in ROWS.items() if r.policy_type == 'codig_guidance']}")
+    last_seed = args.seed_start + -(-args.episodes // scale.eval_batch_size) * scale.eval_batch_size - 1
+    if args.seed_start < VALIDATION_SEEDS.start or last_seed >= VALIDATION_SEEDS.stop:
+        raise SystemExit(f"--seed-start={args.seed_start} with {args.episodes} episodes uses seeds up to {last_seed}; "
+                         f"validation seeds must lie in [{VALIDATION_SEEDS.start}, {VALIDATION_SEEDS.stop}) so that "
+                         "they are neither demonstration nor evaluation seeds")
+    run_dir = runner.work / "runs" / args.task / f"seed{args.seed}" / args.row
+    checkpoint = run_dir / "train" / "checkpoints" / "last" / "pretrained_model"
+    if not (checkpoint / "model.safetensors").exists():
+        raise SystemExit(f"no trained {args.row} checkpoint for {args.task} seed {args.seed} at {checkpoint}; train it "
+                         f"first: python -m lerobot_codig.bench run --tasks {args.task} --rows {args.row} --seeds {args.seed}")
+    target = runner.results / "guidance_scale" / f"{args.task}__{args.row}__seed{args.seed}.json"
+    study = json.loads(target.read_text()) if target.exists() else {
+        "task": args.task, "row": args.row, "train_seed": args.seed, "checkpoint": str(checkpoint), "scales": {}}
+    if study.get("validation_seeds", [args.seed_start, last_seed]) != [args.seed_start, last_seed]:
+        raise SystemExit(f"{target} was measured on seeds {study['validation_seeds']}, not {[args.seed_start, last_seed]}; "
+                         "use the same --seed-start/--episodes or move the file away")
+    study["validation_seeds"] = [args.seed_start, last_seed]
+    for w in args.scales:
+        key = f"{w:g}"
+        if key in study["scales"]:
+            print(f"w={key}: done ({study['scales'][key]['success_rate']:.1f}%)", flush=True)
+            continue
+        runner.commands = []
+        started = time.time()
+        info = runner.evaluate(checkpoint, args.task, args.seed_start, args.episodes,
+                               [f"--policy.guidance_scale={w}"], runner.work / "guidance_scale" / args.task /
+                               f"seed{args.seed}" / args.row / f"w{key}")
+        study["scales"][key] = {
+            "guidance_scale": w, "success_rate": info["overall"]["pc_success"], "episodes": info["overall"]["n_episodes"],
+            "per_episode_success": info["per_task"][0]["metrics"]["successes"] if info.get("per_task") else None,
+            "eval_wall_s": round(time.time() - started, 1), "commands": runner.commands,
+            "git_commit": git_commit(), "machine": machine()}
+        study["command"] = args.command_line
+        target.parent.mkdir(parents=True, exist_ok=True)
+        temporary = target.with_suffix(".tmp")
+        temporary.write_text(json.dumps(study, indent=2))
+        temporary.rename(target)
+        print(f"w={key}: {study['scales'][key]['success_rate']:.1f}% over {study['scales'][key]['episodes']} "
+              f"validation episodes", flush=True)
     return 0
 
 
@@ -321,6 +389,17 @@ def main(argv: list[str] | None = None) -> int:
     fit.add_argument("--scale", choices=sorted(SCALES), default="cpu")
     fit.add_argument("--work", type=Path, default=Path("outputs/bench"))
     fit.add_argument("--results", type=Path, default=Path("results/metaworld"))
+    study = commands.add_parser("guidance-scale", help="success of a trained CoDiG cell against w (Eq. 14), on validation seeds")
+    study.add_argument("--task", default="box-close-v3", choices=TASKS)
+    study.add_argument("--row", default="codig", choices=sorted(ROWS))
+    study.add_argument("--seed", type=int, default=1)
+    study.add_argument("--scales", type=lambda s: [float(x) for x in s.split(",")], default=[0.0, 0.5, 1.0, 1.5])
+    study.add_argument("--seed-start", type=int, default=VALIDATION_SEEDS.start)
+    study.add_argument("--episodes", type=int, default=30)
+    study.add_argument("--scale", choices=sorted(SCALES), default="cpu")
+    study.add_argument("--device", default="cpu")
+    study.add_argument("--work", type=Path, default=Path("outputs/bench"))
+    study.add_argument("--results", type=Path, default=Path("results/metaworld"))
     args = parser.parse_args(argv)
     args.command_line = " ".join(["python -m lerobot_codig.bench", *(argv if argv is not None else sys.argv[1:])])
     for row in getattr(args, "rows", []):
@@ -333,6 +412,8 @@ def main(argv: list[str] | None = None) -> int:
         return run_sweep(args)
     if args.command == "fit":
         return open_loop_fit(args)
+    if args.command == "guidance-scale":
+        return guidance_scale_study(args)
     from lerobot_codig.bench_report import write_report
 
     return write_report(args.results, args.output)

@@ -191,6 +191,24 @@ def write_report(results: Path, output: Path) -> int:
             baseline = next(iter(fit["rows"].values()))["mean_baseline_mse"] if fit["rows"] else float("nan")
             lines.append(f"| {fit['task']} | {fit['train_seed']} | " + " | ".join(values) + f" | {baseline:.3f} |")
         lines.append("")
+    studies = sorted((results / "guidance_scale").glob("*.json"))
+    if studies:
+        scales = sorted({float(w) for file in studies for w in json.loads(file.read_text())["scales"]})
+        lines += ["## Diagnostic: guidance scale w (Eq. 14) on validation seeds", "",
+                  "Success (%) of a trained CoDiG cell with its guidance term scaled by w "
+                  "(`python -m lerobot_codig.bench guidance-scale`), on validation seeds from the demonstration range, "
+                  "never the evaluation seeds above. w = 1 is the paper's composition; w = 0 samples the frozen prior "
+                  "alone (bitwise, tested), i.e. the MM policy on these seeds.", "",
+                  "| task | row | seed | validation seeds | " + " | ".join(f"w={w:g}" for w in scales) + " |",
+                  "|" + "---|" * (len(scales) + 4)]
+        for file in studies:
+            study = json.loads(file.read_text())
+            values = [f"{study['scales'][f'{w:g}']['success_rate']:.0f}" if f"{w:g}" in study["scales"] else "—" for w in scales]
+            first, last = study["validation_seeds"]
+            episodes = next(iter(study["scales"].values()))["episodes"] if study["scales"] else 0
+            lines.append(f"| {study['task']} | {ROWS[study['row']].label} | {study['train_seed']} | "
+                         f"{first}-{last} ({episodes} episodes) | " + " | ".join(values) + " |")
+        lines.append("")
     if notes_file.exists():
         lines += ["## Findings", "", notes_file.read_text().strip(), ""]
     lines += [

@@ -6,6 +6,10 @@ from __future__ import annotations
 import json
 
 import pytest
+import torch
+from lerobot.configs import PreTrainedConfig
+from lerobot.datasets import LeRobotDataset, resolve_delta_timestamps
+from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
 from lerobot_codig import bench
 
@@ -40,3 +44,48 @@ def test_unknown_rows_and_tasks_are_rejected(capsys):
     with pytest.raises(SystemExit):
         bench.main(["run", "--tasks=pick-place-v3"])
     assert "not one of the benchmark tasks" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_guidance_scale_study_on_validation_seeds(tmp_path, capsys):
+    """w = 0 must sample the frozen prior exactly: the same per-episode rewards as the MM row's policy
+    on the same validation seeds. The study is resumable and never touches the evaluation seeds."""
+    work, results = tmp_path / "work", tmp_path / "results"
+    common = [f"--work={work}", f"--results={results}", "--scale=smoke"]
+    assert bench.main(["run", "--tasks=box-close-v3", "--rows=codig", "--stop-on-error", *common]) == 0
+    study = ["guidance-scale", "--task=box-close-v3", "--row=codig", "--scales=0,1", "--episodes=2", *common]
+    assert bench.main(study) == 0
+    result = json.loads((results / "guidance_scale/box-close-v3__codig__seed1.json").read_text())
+    assert result["validation_seeds"] == [500, 501] and sorted(result["scales"]) == ["0", "1"]
+    assert "--seed=500" in result["scales"]["0"]["commands"][0]
+    assert "--policy.guidance_scale=0.0" in result["scales"]["0"]["commands"][0]
+
+    # Same observations and initial noise: w = 0 gives the prior's actions bitwise, w = 1 does not. (Through
+    # lerobot-eval the two policies draw different noise: building them consumes the global RNG differently.)
+    prior = work / "priors/box-close-v3/seed1/motion50/checkpoints/last/pretrained_model"
+    composed = work / "runs/box-close-v3/seed1/codig/train/checkpoints/last/pretrained_model"
+    visual = LeRobotDataset("local/visual10", root=work / "data/box-close-v3/visual10")
+    chunks = {}
+    for name, checkpoint, overrides in [("prior", prior, []), ("w0", composed, ["--guidance_scale=0"]),
+                                        ("w1", composed, ["--guidance_scale=1"])]:
+        sampler = [flag.replace("--policy.", "--") for flag in bench.SCALES["smoke"].eval_sampler]
+        config = PreTrainedConfig.from_pretrained(checkpoint, cli_overrides=sampler + overrides)
+        policy = get_policy_class(config.type).from_pretrained(checkpoint, config=config).eval()
+        preprocessor, _ = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
+        frames = LeRobotDataset("local/visual10", root=visual.root,
+                                delta_timestamps=resolve_delta_timestamps(policy.config, visual.meta))
+        batch = preprocessor(torch.utils.data.default_collate([frames[i] for i in (0, 20, 40)]))
+        noise = torch.randn(3, policy.config.horizon, policy.config.action_feature.shape[0],
+                            generator=torch.Generator().manual_seed(0))
+        torch.manual_seed(0)  # for the scheduler's own draws, if any
+        chunks[name] = policy.predict_action_chunk(batch, noise=noise)
+    assert torch.equal(chunks["w0"], chunks["prior"])
+    assert (chunks["w1"] - chunks["prior"]).abs().max() > 1e-4  # the (briefly) trained guidance moves the samples
+
+    capsys.readouterr()
+    assert bench.main(study) == 0
+    assert "w=0: done" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="validation seeds must lie in"):
+        bench.main([*study, "--seed-start=999"])
+    with pytest.raises(SystemExit, match="only for codig_guidance rows"):
+        bench.main(["guidance-scale", "--row=dit", *common])
