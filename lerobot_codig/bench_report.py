@@ -193,17 +193,17 @@ def write_report(results: Path, output: Path) -> int:
         lines.append("")
     studies = sorted((results / "guidance_scale").glob("*.json"))
     if studies:
-        scales = sorted({float(w) for file in studies for w in json.loads(file.read_text())["scales"]})
+        weights = sorted({float(w) for file in studies for w in json.loads(file.read_text())["scales"]})
         lines += ["## Diagnostic: guidance scale w (Eq. 14) on validation seeds", "",
                   "Success (%) of a trained CoDiG cell with its guidance term scaled by w "
                   "(`python -m lerobot_codig.bench guidance-scale`), on validation seeds from the demonstration range, "
                   "never the evaluation seeds above. w = 1 is the paper's composition; w = 0 samples the frozen prior "
                   "alone (bitwise, tested), i.e. the MM policy on these seeds.", "",
-                  "| task | row | seed | validation seeds | " + " | ".join(f"w={w:g}" for w in scales) + " |",
-                  "|" + "---|" * (len(scales) + 4)]
+                  "| task | row | seed | validation seeds | " + " | ".join(f"w={w:g}" for w in weights) + " |",
+                  "|" + "---|" * (len(weights) + 4)]
         for file in studies:
             study = json.loads(file.read_text())
-            values = [f"{study['scales'][f'{w:g}']['success_rate']:.0f}" if f"{w:g}" in study["scales"] else "—" for w in scales]
+            values = [f"{study['scales'][f'{w:g}']['success_rate']:.0f}" if f"{w:g}" in study["scales"] else "—" for w in weights]
             first, last = study["validation_seeds"]
             episodes = next(iter(study["scales"].values()))["episodes"] if study["scales"] else 0
             lines.append(f"| {study['task']} | {ROWS[study['row']].label} | {study['train_seed']} | "

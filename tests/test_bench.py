@@ -85,6 +85,9 @@ def test_guidance_scale_study_on_validation_seeds(tmp_path, capsys):
     capsys.readouterr()
     assert bench.main(study) == 0
     assert "w=0: done" in capsys.readouterr().out
+    report = tmp_path / "RESULTS.md"
+    assert bench.main(["report", f"--results={results}", f"--output={report}"]) == 0
+    assert "| box-close-v3 | CoDiG | 1 | 500-501 (2 episodes) |" in report.read_text()
     with pytest.raises(SystemExit, match="validation seeds must lie in"):
         bench.main([*study, "--seed-start=999"])
     with pytest.raises(SystemExit, match="only for codig_guidance rows"):
