@@ -7,6 +7,7 @@ published Tables 1 and 2 (RLBench), shown beside the MetaWorld analogue of each 
 from __future__ import annotations
 
 import json
+import math
 import statistics
 from collections import defaultdict
 from pathlib import Path
@@ -78,14 +79,40 @@ def table(cells, rows, labels, paper) -> list[str]:
     return lines
 
 
+def fisher_exact_p(successes_a: int, n_a: int, successes_b: int, n_b: int) -> float:
+    """Two-sided Fisher exact test of equal success probability (sum of tables no likelier than observed)."""
+    total_successes, total = successes_a + successes_b, n_a + n_b
+
+    def probability(k: int) -> float:
+        return math.comb(n_a, k) * math.comb(n_b, total_successes - k) / math.comb(total, total_successes)
+
+    observed = probability(successes_a)
+    support = range(max(0, total_successes - n_b), min(n_a, total_successes) + 1)
+    return min(1.0, sum(p for k in support if (p := probability(k)) <= observed * (1 + 1e-9)))
+
+
+def pooled_successes(cells: list[dict]) -> tuple[int, int]:
+    """Successes and episodes over all of a row's cells (every training seed's episodes pooled)."""
+    return (sum(round(cell["success_rate"] * cell["episodes"] / 100) for cell in cells),
+            sum(cell["episodes"] for cell in cells))
+
+
 def verdicts(cells) -> list[str]:
+    """CoDiG against DiT (the paper's comparison) and against its own prior (does the guidance help?)."""
     lines = []
     for task in TASKS:
-        codig, dit = mean_rate(cells.get((task, "codig"), [])), mean_rate(cells.get((task, "dit"), []))
-        if codig is None or dit is None:
-            continue
-        word = "beats" if codig > dit else ("ties" if codig == dit else "loses to")
-        lines.append(f"- {task}: CoDiG {word} DiT ({codig:.1f}% vs {dit:.1f}%).")
+        codig = cells.get((task, "codig"), [])
+        for other, label in (("dit", "DiT"), ("mm", "its prior alone (MM)")):
+            baseline = cells.get((task, other), [])
+            if not codig or not baseline:
+                continue
+            (wins_a, n_a), (wins_b, n_b) = pooled_successes(codig), pooled_successes(baseline)
+            rate_a, rate_b = 100 * wins_a / n_a, 100 * wins_b / n_b
+            word = "beats" if rate_a > rate_b else ("ties" if rate_a == rate_b else "loses to")
+            p_value = fisher_exact_p(wins_a, n_a, wins_b, n_b)
+            significance = "significant at 5%" if p_value < 0.05 else "not significant at 5%"
+            lines.append(f"- {task}: CoDiG {word} {label}: {wins_a}/{n_a} vs {wins_b}/{n_b} "
+                         f"({rate_a:.0f}% vs {rate_b:.0f}%; Fisher exact p = {p_value:.2f}, {significance}).")
     return lines
 
 

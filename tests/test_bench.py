@@ -92,3 +92,16 @@ def test_guidance_scale_study_on_validation_seeds(tmp_path, capsys):
         bench.main([*study, "--seed-start=999"])
     with pytest.raises(SystemExit, match="only for codig_guidance rows"):
         bench.main(["guidance-scale", "--row=dit", *common])
+
+
+def test_fisher_exact_p_matches_known_values():
+    from lerobot_codig.bench_report import fisher_exact_p
+
+    assert fisher_exact_p(3, 50, 0, 50) == pytest.approx(8 / 33)  # 0.2424: 3 of 3 successes in one row
+    assert fisher_exact_p(10, 50, 30, 50) == pytest.approx(8.3e-05, rel=0.01)
+    assert fisher_exact_p(45, 50, 44, 50) == pytest.approx(1.0)
+    assert fisher_exact_p(0, 50, 0, 50) == pytest.approx(1.0)
+    scipy_stats = pytest.importorskip("scipy.stats")
+    for a, b in [(0, 5), (12, 20), (49, 40), (25, 25), (7, 1)]:
+        expected = scipy_stats.fisher_exact([[a, 50 - a], [b, 50 - b]])[1]
+        assert fisher_exact_p(a, 50, b, 50) == pytest.approx(expected, rel=1e-6)
