@@ -228,6 +228,14 @@ class CellRunner:
         }
 
 
+def write_json_atomically(target: Path, data: dict) -> None:
+    """A result file is either complete or absent, even if the process dies mid-write."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    temporary = target.with_suffix(".tmp")
+    temporary.write_text(json.dumps(data, indent=2))
+    temporary.rename(target)
+
+
 def cell_file(results: Path, task: str, row: str, seed: int) -> Path:
     return results / "cells" / f"{task}__{row}__seed{seed}.json"
 
@@ -247,11 +255,7 @@ def run_sweep(args: argparse.Namespace) -> int:
             if args.stop_on_error:
                 return 1
             continue
-        target = cell_file(runner.results, task, row, seed)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        temporary = target.with_suffix(".tmp")
-        temporary.write_text(json.dumps(result, indent=2))
-        temporary.rename(target)  # a cell file is either complete or absent
+        write_json_atomically(cell_file(runner.results, task, row, seed), result)
         print(f"    success {result['success_rate']:.1f}% over {result['episodes']} episodes "
               f"(train {result['train_wall_s']:.0f} s, eval {result['eval_wall_s']:.0f} s)", flush=True)
     return 0
@@ -309,10 +313,7 @@ def guidance_scale_study(args: argparse.Namespace) -> int:
             "eval_wall_s": round(time.time() - started, 1), "commands": runner.commands,
             "git_commit": git_commit(), "machine": machine()}
         study["command"] = args.command_line
-        target.parent.mkdir(parents=True, exist_ok=True)
-        temporary = target.with_suffix(".tmp")
-        temporary.write_text(json.dumps(study, indent=2))
-        temporary.rename(target)
+        write_json_atomically(target, study)
         print(f"w={key}: {study['scales'][key]['success_rate']:.1f}% over {study['scales'][key]['episodes']} "
               f"validation episodes", flush=True)
     return 0
@@ -322,9 +323,9 @@ def open_loop_fit(args: argparse.Namespace) -> int:
     """Diagnostic: how well each trained row reproduces its *training* actions, open loop.
 
     For frames of the task's 10 visual demos, sample a chunk (the cells' evaluation sampler) and
-    compare it with the demonstrated actions in the normalized action space. Below the
-    predict-the-mean baseline means the model fits its data; a row that cannot fit its training
-    data is undertrained, whatever its closed-loop success.
+    compare it with the demonstrated actions in the normalized action space, against the
+    predict-the-mean baseline. A weak signal where the expert's actions are saturated bang-bang
+    controls (MetaWorld's): a chunk that switches a step early scores badly yet succeeds.
     """
     import torch
     from lerobot.configs import PreTrainedConfig
@@ -342,8 +343,8 @@ def open_loop_fit(args: argparse.Namespace) -> int:
         checkpoint = run_dir / "checkpoints" / "last" / "pretrained_model"
         if not (checkpoint / "model.safetensors").exists():
             continue
-        overrides = [flag.removeprefix("--policy.") for flag in scale.eval_sampler]
-        config = PreTrainedConfig.from_pretrained(checkpoint, cli_overrides=[f"--{o}" for o in overrides])
+        overrides = [flag.replace("--policy.", "--", 1) for flag in scale.eval_sampler]
+        config = PreTrainedConfig.from_pretrained(checkpoint, cli_overrides=overrides)
         policy = get_policy_class(config.type).from_pretrained(checkpoint, config=config)
         preprocessor, _ = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
         meta = LeRobotDataset("local/visual10", root=visual).meta

@@ -208,8 +208,9 @@ def write_report(results: Path, output: Path) -> int:
     if fits:
         lines += ["## Diagnostic: open-loop fit to the training actions", "",
                   "Normalized-action MSE of sampled chunks against the demonstrated actions on frames of the 10 "
-                  "training demos (`python -m lerobot_codig.bench fit`); below the predict-the-mean baseline means "
-                  "the model fits its own training data.", "",
+                  "training demos (`python -m lerobot_codig.bench fit`), against predicting the mean action. A weak signal "
+                  "here: the scripted experts' actions are saturated (mostly ±1) and switch often, so a chunk that "
+                  "switches a step early scores badly yet succeeds (door-close).", "",
                   "| task | seed | " + " | ".join(ROWS[row].label for row in ROWS) + " | predict-the-mean |",
                   "|" + "---|" * (len(ROWS) + 3)]
         for file in fits:
