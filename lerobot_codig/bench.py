@@ -175,8 +175,7 @@ class CellRunner:
     def prior(self, task: str, motions: int, seed: int, size: str) -> Path:
         dataset = self.dataset(task, "motion", motions)
         extra = self.codig_options() + (list(self.scale.dit_x2_overrides) if size == "x2" else [])
-        suffix = "_x2" if size == "x2" else ""
-        return self.train("codig_motion", dataset, self.work / "priors" / task / f"seed{seed}" / f"motion{motions}{suffix}",
+        return self.train("codig_motion", dataset, prior_dir(self.work, task, seed, motions, size),
                           seed, self.scale.motion_steps, extra)
 
     def evaluate(self, checkpoint: Path, task: str, seed_start: int, episodes: int, extra: list[str], eval_dir: Path) -> dict:
@@ -194,7 +193,7 @@ class CellRunner:
         row = ROWS[row_name]
         self.commands = []
         started = time.time()
-        run_dir = self.work / "runs" / task / f"seed{seed}" / row_name
+        run_dir = cell_run_dir(self.work, task, seed, row_name)
         if row.policy_type == "codig_motion":
             checkpoint = self.prior(task, row.motion_demos, seed, row.size)
         else:
@@ -234,6 +233,16 @@ def write_json_atomically(target: Path, data: dict) -> None:
     temporary = target.with_suffix(".tmp")
     temporary.write_text(json.dumps(data, indent=2))
     temporary.rename(target)
+
+
+def prior_dir(work: Path, task: str, seed: int, motions: int, size: str) -> Path:
+    """A motion prior's training run; cached and shared by every cell of the task and seed that needs it."""
+    return work / "priors" / task / f"seed{seed}" / f"motion{motions}{'_x2' if size == 'x2' else ''}"
+
+
+def cell_run_dir(work: Path, task: str, seed: int, row: str) -> Path:
+    """A cell's training run (``train/``) and evaluation (``eval/``)."""
+    return work / "runs" / task / f"seed{seed}" / row
 
 
 def cell_file(results: Path, task: str, row: str, seed: int) -> Path:
@@ -285,7 +294,7 @@ def guidance_scale_study(args: argparse.Namespace) -> int:
         raise SystemExit(f"--seed-start={args.seed_start} with {args.episodes} episodes uses seeds up to {last_seed}; "
                          f"validation seeds must lie in [{VALIDATION_SEEDS.start}, {VALIDATION_SEEDS.stop}) so that "
                          "they are neither demonstration nor evaluation seeds")
-    run_dir = runner.work / "runs" / args.task / f"seed{args.seed}" / args.row
+    run_dir = cell_run_dir(runner.work, args.task, args.seed, args.row)
     checkpoint = run_dir / "train" / "checkpoints" / "last" / "pretrained_model"
     if not (checkpoint / "model.safetensors").exists():
         raise SystemExit(f"no trained {args.row} checkpoint for {args.task} seed {args.seed} at {checkpoint}; train it "
@@ -336,8 +345,8 @@ def open_loop_fit(args: argparse.Namespace) -> int:
 
     work, scale = args.work.resolve(), SCALES[args.scale]
     visual = work / "data" / args.task / "visual10"
-    candidates = {"mm": work / "priors" / args.task / f"seed{args.seed}" / "motion50"}
-    candidates |= {row: work / "runs" / args.task / f"seed{args.seed}" / row / "train" for row in ROWS if row != "mm"}
+    candidates = {"mm": prior_dir(work, args.task, args.seed, ROWS["mm"].motion_demos, ROWS["mm"].size)}
+    candidates |= {row: cell_run_dir(work, args.task, args.seed, row) / "train" for row in ROWS if row != "mm"}
     rows = {}
     for row, run_dir in candidates.items():
         checkpoint = run_dir / "checkpoints" / "last" / "pretrained_model"

@@ -112,8 +112,22 @@ def verdicts(cells) -> list[str]:
             p_value = fisher_exact_p(wins_a, n_a, wins_b, n_b)
             significance = "significant at 5%" if p_value < 0.05 else "not significant at 5%"
             lines.append(f"- {task}: CoDiG {word} {label}: {wins_a}/{n_a} vs {wins_b}/{n_b} "
-                         f"({rate_a:.0f}% vs {rate_b:.0f}%; Fisher exact p = {p_value:.2f}, {significance}).")
+                         f"({rate_a:.0f}% vs {rate_b:.0f}%; Fisher exact p = {p_value:.2f}, {significance})"
+                         + per_seed_comparison(codig, baseline) + ".")
     return lines
+
+
+def per_seed_comparison(cells_a: list[dict], cells_b: list[dict]) -> str:
+    """With several training seeds, the pooled test above treats every episode as independent and
+    so ignores the spread between seeds; say how often the ordering holds seed by seed."""
+    rates_a = {cell["train_seed"]: cell["success_rate"] for cell in cells_a}
+    rates_b = {cell["train_seed"]: cell["success_rate"] for cell in cells_b}
+    shared = sorted(rates_a.keys() & rates_b.keys())
+    if len(shared) < 2:
+        return ""
+    above = sum(rates_a[seed] > rates_b[seed] for seed in shared)
+    pairs = ", ".join(f"seed {seed}: {rates_a[seed]:.0f} vs {rates_b[seed]:.0f}" for seed in shared)
+    return f"; CoDiG higher on {above} of {len(shared)} training seeds ({pairs})"
 
 
 def plot(cells, results: Path) -> list[str]:
@@ -127,10 +141,21 @@ def plot(cells, results: Path) -> list[str]:
     if tasks:
         figure, axis = plt.subplots(figsize=(max(6, 1.6 * len(tasks)), 3.5))
         width = 0.8 / len(TABLE1_ROWS)
+        seed_dots_labelled = False
         for index, row in enumerate(TABLE1_ROWS):
             values = [mean_rate(cells.get((task, row), [])) for task in tasks]
-            axis.bar([t + index * width for t in range(len(tasks))], [v or 0 for v in values], width,
-                     label=ROWS[row].label, hatch=None if all(v is not None for v in values) else "//")
+            positions = [t + index * width for t in range(len(tasks))]
+            axis.bar(positions, [v or 0 for v in values], width, label=ROWS[row].label)
+            for position, value in zip(positions, values):
+                if value is None:  # not run yet: distinct from a measured 0%
+                    axis.text(position, 1, "not run", rotation=90, fontsize=5, ha="center", va="bottom", color="grey")
+            # One dot per training seed where there are several, so a mean never hides their spread.
+            for position, task in zip(positions, tasks):
+                seed_rates = [cell["success_rate"] for cell in cells.get((task, row), [])]
+                if len(seed_rates) > 1:
+                    axis.scatter([position] * len(seed_rates), seed_rates, s=8, color="black", zorder=3,
+                                 label=None if seed_dots_labelled else "one training seed")
+                    seed_dots_labelled = True
         axis.set_xticks([t + 0.4 - width / 2 for t in range(len(tasks))], tasks, rotation=15)
         axis.set_ylabel("success (%)")
         axis.set_title("Table 1 on MetaWorld (10 visual demos)")

@@ -105,3 +105,28 @@ def test_fisher_exact_p_matches_known_values():
     for a, b in [(0, 5), (12, 20), (49, 40), (25, 25), (7, 1)]:
         expected = scipy_stats.fisher_exact([[a, 50 - a], [b, 50 - b]])[1]
         assert fisher_exact_p(a, 50, b, 50) == pytest.approx(expected, rel=1e-6)
+
+
+def test_report_with_three_training_seeds_shows_spread_and_per_seed_ordering(tmp_path):
+    """Three seeds switch a cell to mean ± sd, the plot to per-seed dots, and the verdict adds how
+    often CoDiG's ordering holds seed by seed (the pooled Fisher test ignores between-seed spread)."""
+    from lerobot_codig.bench_report import write_report
+
+    results = tmp_path / "results"
+    machine = {"cpu": "test cpu", "cores": 2, "torch": torch.__version__, "python": "3", "cuda": None}
+    rates = {"codig": {1: 60.0, 2: 40.0, 3: 50.0}, "dit": {1: 32.0, 2: 44.0, 3: 30.0}, "mm": {1: 32.0}}
+    for row, by_seed in rates.items():
+        for seed, rate in by_seed.items():
+            bench.write_json_atomically(bench.cell_file(results, "drawer-open-v3", row, seed), {
+                "task": "drawer-open-v3", "row": row, "train_seed": seed, "success_rate": rate, "episodes": 50,
+                "git_commit": "0123456789abcdef", "machine": machine, "scale": {"name": "test"}})
+    report = tmp_path / "RESULTS.md"
+    assert write_report(results, report) == 0
+    text = report.read_text()
+    table_row = next(line for line in text.splitlines() if line.startswith("| drawer-open-v3 |"))
+    assert table_row.split(" | ")[1:4] == ["35.3 ± 7.6 (n=3)", "—", "50.0 ± 10.0 (n=3)"]  # DiT, DiT x2, CoDiG
+    assert ("CoDiG beats DiT: 75/150 vs 53/150 (50% vs 35%; Fisher exact p = 0.01, significant at 5%); "
+            "CoDiG higher on 2 of 3 training seeds (seed 1: 60 vs 32, seed 2: 40 vs 44, seed 3: 50 vs 30).") in text
+    # MM has one seed: the pooled test stands alone, with no per-seed clause.
+    assert "CoDiG beats its prior alone (MM): 75/150 vs 16/50 (50% vs 32%; Fisher exact p = 0.03, significant at 5%)." in text
+    assert (results / "table1.png").stat().st_size > 1000
