@@ -111,8 +111,9 @@ def verdicts(cells) -> list[str]:
             word = "beats" if rate_a > rate_b else ("ties" if rate_a == rate_b else "loses to")
             p_value = fisher_exact_p(wins_a, n_a, wins_b, n_b)
             significance = "significant at 5%" if p_value < 0.05 else "not significant at 5%"
+            p_text = f"{p_value:.2f}" if p_value >= 0.01 else f"{p_value:.1e}"
             lines.append(f"- {task}: CoDiG {word} {label}: {wins_a}/{n_a} vs {wins_b}/{n_b} "
-                         f"({rate_a:.0f}% vs {rate_b:.0f}%; Fisher exact p = {p_value:.2f}, {significance})"
+                         f"({rate_a:.0f}% vs {rate_b:.0f}%; Fisher exact p = {p_text}, {significance})"
                          + per_seed_comparison(codig, baseline) + ".")
     return lines
 
@@ -218,6 +219,9 @@ def write_report(results: Path, output: Path) -> int:
         "motions only; here, as specified, Table 1's CoDiG uses the 50-motion prior (the 10(10) variant is in Table 2).",
         "",
         *verdicts(cells),
+        "",
+        "Where a row has several training seeds the test pools their episodes, treating every episode as "
+        "independent; it ignores the spread between training seeds, so read it with the per-seed ordering.",
         "",
         "## Table 2: scaling the motion-only data (10 visual demos)",
         "",
