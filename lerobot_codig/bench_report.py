@@ -182,6 +182,20 @@ def plot(cells, results: Path) -> list[str]:
     return written
 
 
+def diffusion_cost_sentence(results: Path) -> str:
+    """Why the diffusion row lags the others: its training step's cost, from the committed benchmark."""
+    benchmark = results.parent / "benchmarks" / "train_step_tiny_cpu.json"
+    if not benchmark.exists():
+        return "."
+    candidates = json.loads(benchmark.read_text())["candidates"]
+    if "diffusion" not in candidates or "codig_dit" not in candidates:
+        return "."
+    ratio = candidates["diffusion"]["median_ms"] / candidates["codig_dit"]["median_ms"]
+    return (f". On the CPU its training step costs {ratio:.0f}x the tiny DiT's "
+            f"(`{benchmark.relative_to(results.parent.parent)}`), so at the shared number of steps a diffusion cell "
+            "takes well over the 20-minute CPU budget, and the sweep runs that row last.")
+
+
 def write_report(results: Path, output: Path) -> int:
     cells = load_cells(results)
     every = [cell for group in cells.values() for cell in group]
@@ -214,7 +228,8 @@ def write_report(results: Path, output: Path) -> int:
         *table(cells, TABLE1_ROWS, labels1, PAPER_TABLE1),
         "",
         "DiT x2 has about as many parameters as CoDiG's prior + guidance (2.7M). LeRobot's `diffusion` "
-        "keeps its ResNet-18 trunk (11M), the smallest LeRobot allows. Note that the paper's Table 1 CoDiG column "
+        f"keeps its ResNet-18 trunk (11M), the smallest LeRobot allows{diffusion_cost_sentence(results)} "
+        "Note that the paper's Table 1 CoDiG column "
         "equals its Table 2 \"10(10)\" column, i.e. its Table 1 CoDiG prior seems to be trained on the 10 demos' "
         "motions only; here, as specified, Table 1's CoDiG uses the 50-motion prior (the 10(10) variant is in Table 2).",
         "",
