@@ -98,15 +98,21 @@ def pooled_successes(cells: list[dict]) -> tuple[int, int]:
 
 
 def verdicts(cells) -> list[str]:
-    """CoDiG against DiT (the paper's comparison) and against its own prior (does the guidance help?)."""
+    """CoDiG against DiT (the paper's comparison), its own prior (does the guidance help?), and each
+    other baseline that has run: the larger DiT, the pretrained one, DiT on 5x the paired demos, LeRobot's."""
+    comparisons = (("dit", "DiT"), ("mm", "its prior alone (MM)"), ("dit_x2", "DiT x2"),
+                   ("dit_x2_pt", "DiT x2 Pt."), ("dit_v50", "DiT on 50 visual demos"), ("diffusion", "LeRobot diffusion"))
     lines = []
     for task in TASKS:
         codig = cells.get((task, "codig"), [])
-        for other, label in (("dit", "DiT"), ("mm", "its prior alone (MM)")):
-            baseline = cells.get((task, other), [])
-            if not codig or not baseline:
+        for other, label in comparisons:
+            # Only the training seeds both rows have, so that neither side gets more seeds' episodes.
+            shared = {cell["train_seed"] for cell in codig} & {cell["train_seed"] for cell in cells.get((task, other), [])}
+            if not shared:
                 continue
-            (wins_a, n_a), (wins_b, n_b) = pooled_successes(codig), pooled_successes(baseline)
+            codig_matched = [cell for cell in codig if cell["train_seed"] in shared]
+            baseline = [cell for cell in cells.get((task, other), []) if cell["train_seed"] in shared]
+            (wins_a, n_a), (wins_b, n_b) = pooled_successes(codig_matched), pooled_successes(baseline)
             rate_a, rate_b = 100 * wins_a / n_a, 100 * wins_b / n_b
             word = "beats" if rate_a > rate_b else ("ties" if rate_a == rate_b else "loses to")
             p_value = fisher_exact_p(wins_a, n_a, wins_b, n_b)
@@ -114,7 +120,7 @@ def verdicts(cells) -> list[str]:
             p_text = f"{p_value:.2f}" if p_value >= 0.01 else f"{p_value:.1e}"
             lines.append(f"- {task}: CoDiG {word} {label}: {wins_a}/{n_a} vs {wins_b}/{n_b} "
                          f"({rate_a:.0f}% vs {rate_b:.0f}%; Fisher exact p = {p_text}, {significance})"
-                         + per_seed_comparison(codig, baseline) + ".")
+                         + per_seed_comparison(codig_matched, baseline) + ".")
     return lines
 
 
@@ -235,8 +241,9 @@ def write_report(results: Path, output: Path) -> int:
         "",
         *verdicts(cells),
         "",
-        "Where a row has several training seeds the test pools their episodes, treating every episode as "
-        "independent; it ignores the spread between training seeds, so read it with the per-seed ordering.",
+        "Each comparison uses the training seeds both rows have. Where there are several, the test pools their "
+        "episodes, treating every episode as independent; it ignores the spread between training seeds, so read "
+        "it with the per-seed ordering.",
         "",
         "## Table 2: scaling the motion-only data (10 visual demos)",
         "",

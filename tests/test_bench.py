@@ -109,7 +109,8 @@ def test_fisher_exact_p_matches_known_values():
 
 def test_report_with_three_training_seeds_shows_spread_and_per_seed_ordering(tmp_path):
     """Three seeds switch a cell to mean ± sd, the plot to per-seed dots, and the verdict adds how
-    often CoDiG's ordering holds seed by seed (the pooled Fisher test ignores between-seed spread)."""
+    often CoDiG's ordering holds seed by seed (the pooled Fisher test ignores between-seed spread).
+    A comparison uses only the training seeds both rows have."""
     from lerobot_codig.bench_report import write_report
 
     results = tmp_path / "results"
@@ -127,6 +128,6 @@ def test_report_with_three_training_seeds_shows_spread_and_per_seed_ordering(tmp
     assert table_row.split(" | ")[1:4] == ["35.3 ± 7.6 (n=3)", "—", "50.0 ± 10.0 (n=3)"]  # DiT, DiT x2, CoDiG
     assert ("CoDiG beats DiT: 75/150 vs 53/150 (50% vs 35%; Fisher exact p = 0.01, significant at 5%); "
             "CoDiG higher on 2 of 3 training seeds (seed 1: 60 vs 32, seed 2: 40 vs 44, seed 3: 50 vs 30).") in text
-    # MM has one seed: the pooled test stands alone, with no per-seed clause.
-    assert "CoDiG beats its prior alone (MM): 75/150 vs 16/50 (50% vs 32%; Fisher exact p = 0.03, significant at 5%)." in text
+    # MM has only seed 1: CoDiG is compared on seed 1 alone, with no per-seed clause.
+    assert "CoDiG beats its prior alone (MM): 30/50 vs 16/50 (60% vs 32%; Fisher exact p = 8.8e-03, significant at 5%)." in text
     assert (results / "table1.png").stat().st_size > 1000
