@@ -99,32 +99,35 @@ def pooled_successes(cells: list[dict]) -> tuple[int, int]:
 
 def verdicts(cells) -> list[str]:
     """CoDiG against DiT (the paper's comparison), its own prior (does the guidance help?), and each
-    other baseline that has run: the larger DiT, the pretrained one, DiT on 5x the paired demos, LeRobot's."""
-    comparisons = (("dit", "DiT"), ("mm", "its prior alone (MM)"), ("dit_x2", "DiT x2"),
-                   ("dit_x2_pt", "DiT x2 Pt."), ("dit_v50", "DiT on 50 visual demos"), ("diffusion", "LeRobot diffusion"))
+    other baseline that has run: the larger DiT, the pretrained one, DiT on 5x the paired demos,
+    LeRobot's; and CoDiG 10(10), whose prior sees no data DiT lacks, against DiT."""
+    comparisons = (("codig", "CoDiG", "dit", "DiT"), ("codig", "CoDiG", "mm", "its prior alone (MM)"),
+                   ("codig", "CoDiG", "dit_x2", "DiT x2"), ("codig", "CoDiG", "dit_x2_pt", "DiT x2 Pt."),
+                   ("codig", "CoDiG", "dit_v50", "DiT on 50 visual demos"),
+                   ("codig", "CoDiG", "diffusion", "LeRobot diffusion"), ("codig_m10", "CoDiG 10(10)", "dit", "DiT"))
     lines = []
     for task in TASKS:
-        codig = cells.get((task, "codig"), [])
-        for other, label in comparisons:
+        for row, row_label, other, label in comparisons:
             # Only the training seeds both rows have, so that neither side gets more seeds' episodes.
-            shared = {cell["train_seed"] for cell in codig} & {cell["train_seed"] for cell in cells.get((task, other), [])}
+            shared = ({cell["train_seed"] for cell in cells.get((task, row), [])}
+                      & {cell["train_seed"] for cell in cells.get((task, other), [])})
             if not shared:
                 continue
-            codig_matched = [cell for cell in codig if cell["train_seed"] in shared]
-            baseline = [cell for cell in cells.get((task, other), []) if cell["train_seed"] in shared]
-            (wins_a, n_a), (wins_b, n_b) = pooled_successes(codig_matched), pooled_successes(baseline)
+            ours = [cell for cell in cells[(task, row)] if cell["train_seed"] in shared]
+            baseline = [cell for cell in cells[(task, other)] if cell["train_seed"] in shared]
+            (wins_a, n_a), (wins_b, n_b) = pooled_successes(ours), pooled_successes(baseline)
             rate_a, rate_b = 100 * wins_a / n_a, 100 * wins_b / n_b
             word = "beats" if rate_a > rate_b else ("ties" if rate_a == rate_b else "loses to")
             p_value = fisher_exact_p(wins_a, n_a, wins_b, n_b)
             significance = "significant at 5%" if p_value < 0.05 else "not significant at 5%"
             p_text = f"{p_value:.2f}" if p_value >= 0.01 else f"{p_value:.1e}"
-            lines.append(f"- {task}: CoDiG {word} {label}: {wins_a}/{n_a} vs {wins_b}/{n_b} "
+            lines.append(f"- {task}: {row_label} {word} {label}: {wins_a}/{n_a} vs {wins_b}/{n_b} "
                          f"({rate_a:.0f}% vs {rate_b:.0f}%; Fisher exact p = {p_text}, {significance})"
-                         + per_seed_comparison(codig_matched, baseline) + ".")
+                         + per_seed_comparison(ours, baseline, row_label) + ".")
     return lines
 
 
-def per_seed_comparison(cells_a: list[dict], cells_b: list[dict]) -> str:
+def per_seed_comparison(cells_a: list[dict], cells_b: list[dict], label_a: str) -> str:
     """With several training seeds, the pooled test above treats every episode as independent and
     so ignores the spread between seeds; say how often the ordering holds seed by seed."""
     rates_a = {cell["train_seed"]: cell["success_rate"] for cell in cells_a}
@@ -134,7 +137,7 @@ def per_seed_comparison(cells_a: list[dict], cells_b: list[dict]) -> str:
         return ""
     above = sum(rates_a[seed] > rates_b[seed] for seed in shared)
     pairs = ", ".join(f"seed {seed}: {rates_a[seed]:.0f} vs {rates_b[seed]:.0f}" for seed in shared)
-    return f"; CoDiG higher on {above} of {len(shared)} training seeds ({pairs})"
+    return f"; {label_a} higher on {above} of {len(shared)} training seeds ({pairs})"
 
 
 def plot(cells, results: Path) -> list[str]:
