@@ -129,10 +129,11 @@ def verdicts(cells) -> list[str]:
 
 def per_seed_comparison(cells_a: list[dict], cells_b: list[dict], label_a: str) -> str:
     """With several training seeds, the pooled test above treats every episode as independent and
-    so ignores the spread between seeds; say how often the ordering holds seed by seed."""
+    so ignores the spread between seeds; say how often the ordering holds seed by seed. The two
+    lists hold the same training seeds."""
     rates_a = {cell["train_seed"]: cell["success_rate"] for cell in cells_a}
     rates_b = {cell["train_seed"]: cell["success_rate"] for cell in cells_b}
-    shared = sorted(rates_a.keys() & rates_b.keys())
+    shared = sorted(rates_a)
     if len(shared) < 2:
         return ""
     above = sum(rates_a[seed] > rates_b[seed] for seed in shared)
@@ -156,11 +157,10 @@ def plot(cells, results: Path) -> list[str]:
             values = [mean_rate(cells.get((task, row), [])) for task in tasks]
             positions = [t + index * width for t in range(len(tasks))]
             axis.bar(positions, [v or 0 for v in values], width, label=ROWS[row].label)
-            for position, value in zip(positions, values):
+            for position, task, value in zip(positions, tasks, values):
                 if value is None:  # not run yet: distinct from a measured 0%
                     axis.text(position, 1, "not run", rotation=90, fontsize=5, ha="center", va="bottom", color="grey")
-            # One dot per training seed where there are several, so a mean never hides their spread.
-            for position, task in zip(positions, tasks):
+                # One dot per training seed where there are several, so a mean never hides their spread.
                 seed_rates = [cell["success_rate"] for cell in cells.get((task, row), [])]
                 if len(seed_rates) > 1:
                     axis.scatter([position] * len(seed_rates), seed_rates, s=8, color="black", zorder=3,
@@ -195,12 +195,12 @@ def diffusion_cost_sentence(results: Path) -> str:
     """Why the diffusion row lags the others: its training step's cost, from the committed benchmark."""
     benchmark = results.parent / "benchmarks" / "train_step_tiny_cpu.json"
     if not benchmark.exists():
-        return "."
+        return ""
     candidates = json.loads(benchmark.read_text())["candidates"]
     if "diffusion" not in candidates or "codig_dit" not in candidates:
-        return "."
+        return ""
     ratio = candidates["diffusion"]["median_ms"] / candidates["codig_dit"]["median_ms"]
-    return (f". On the CPU its training step costs {ratio:.0f}x the tiny DiT's "
+    return (f" On the CPU its training step costs {ratio:.0f}x the tiny DiT's "
             f"(`{benchmark.relative_to(results.parent.parent)}`), so at the shared number of steps a diffusion cell "
             "takes well over the 20-minute CPU budget, and the sweep runs that row last.")
 
@@ -237,7 +237,7 @@ def write_report(results: Path, output: Path) -> int:
         *table(cells, TABLE1_ROWS, labels1, PAPER_TABLE1),
         "",
         "DiT x2 has about as many parameters as CoDiG's prior + guidance (2.7M). LeRobot's `diffusion` "
-        f"keeps its ResNet-18 trunk (11M), the smallest LeRobot allows{diffusion_cost_sentence(results)} "
+        f"keeps its ResNet-18 trunk (11M), the smallest LeRobot allows.{diffusion_cost_sentence(results)} "
         "Note that the paper's Table 1 CoDiG column "
         "equals its Table 2 \"10(10)\" column, i.e. its Table 1 CoDiG prior seems to be trained on the 10 demos' "
         "motions only; here, as specified, Table 1's CoDiG uses the 50-motion prior (the 10(10) variant is in Table 2).",
