@@ -7,6 +7,7 @@ Nothing is downloaded: vision backbones start from scratch (``pretrained_backbon
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import os
@@ -119,10 +120,8 @@ def synchronize(device: str) -> None:
 
 def peak_rss_reset() -> int:
     """Reset the kernel's peak-RSS mark of this process (Linux ``clear_refs`` 5); returns the RSS now."""
-    try:
+    with contextlib.suppress(OSError):
         Path("/proc/self/clear_refs").write_text("5")
-    except OSError:
-        pass
     return current_rss()
 
 
@@ -312,7 +311,7 @@ def candidates(preset: str, device: str, vision_backbone: str = "conv") -> dict[
     """Policies compared, for one DiT preset and one vision backbone ("conv" or "resnet18")."""
     from lerobot_codig.policies import CoDiGConfig, CoDiGDiTConfig, CoDiGMotionConfig
 
-    common = dict(device=device, push_to_hub=False, dit_preset=preset)
+    common = {"device": device, "push_to_hub": False, "dit_preset": preset}
     vision = {} if vision_backbone == "conv" else {"vision_backbone": vision_backbone}
     sizes = matched_dit_sizes(preset)
     suffix = "" if vision_backbone == "conv" else f"_{vision_backbone}"

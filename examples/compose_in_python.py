@@ -15,14 +15,25 @@ from lerobot_codig.policies.codig_guidance.modeling_codig_guidance import CoDiGP
 
 checkpoint = sys.argv[1]
 policy = CoDiGPolicy.from_pretrained(checkpoint)  # works offline, without the prior's folder
-print("prior:", policy.config.prior_config["type"], "from", policy.config.motion_prior_path,
-      "commit", policy.config.motion_prior_commit)
+print(
+    "prior:",
+    policy.config.prior_config["type"],
+    "from",
+    policy.config.motion_prior_path,
+    "commit",
+    policy.config.motion_prior_commit,
+)
 preprocessor, postprocessor = make_pre_post_processors(policy.config, pretrained_path=checkpoint)
 
 # A stand-in observation with the policy's input shapes (use a real env observation in practice).
 observation = {key: torch.rand(1, *feature.shape) for key, feature in policy.config.input_features.items()}
 batch = preprocessor(observation)
-noise = torch.randn(1, policy.config.horizon, policy.config.action_feature.shape[0], generator=torch.Generator().manual_seed(0))
+noise = torch.randn(
+    1,
+    policy.config.horizon,
+    policy.config.action_feature.shape[0],
+    generator=torch.Generator().manual_seed(0),
+)
 for scale in (0.0, 1.0, 2.0):
     policy.model.guidance_scale = scale
     policy.reset()

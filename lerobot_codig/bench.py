@@ -19,6 +19,7 @@ Cells whose JSON exists are skipped, so an interrupted sweep resumes where it st
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -31,7 +32,14 @@ from pathlib import Path
 
 from lerobot_codig.data.collect_metaworld import EVAL_SEED_START
 
-TASKS = ("box-close-v3", "door-open-v3", "door-close-v3", "basketball-v3", "drawer-open-v3", "drawer-close-v3")
+TASKS = (
+    "box-close-v3",
+    "door-open-v3",
+    "door-close-v3",
+    "basketball-v3",
+    "drawer-open-v3",
+    "drawer-close-v3",
+)
 
 
 @dataclass(frozen=True)
@@ -48,7 +56,10 @@ class Scale:
     image_size: int = 96
     # The sampler at evaluation, the same for every row (LeRobot's diffusion has the same options).
     eval_sampler: tuple[str, ...] = (
-        "--policy.noise_scheduler_type=DDIM", "--policy.num_inference_steps=10", "--policy.clip_sample=true")
+        "--policy.noise_scheduler_type=DDIM",
+        "--policy.num_inference_steps=10",
+        "--policy.clip_sample=true",
+    )
     # DiT x2: a DiT with about as many parameters as CoDiG's prior + guidance (2.70M on `tiny`).
     dit_x2_overrides: tuple[str, ...] = ("--policy.dit_hidden_dim=184",)
     # LeRobot diffusion: the smallest UNet; its ResNet-18 trunk (11M) cannot be shrunk.
@@ -57,13 +68,28 @@ class Scale:
 
 SCALES = {
     # A few steps and episodes: checks that every stage of a cell runs (seconds, not a result).
-    "smoke": Scale(preset="tiny", steps=4, motion_steps=4, batch_size=8, eval_episodes=2, eval_batch_size=2,
-                   episode_length=16, image_size=32),
+    "smoke": Scale(
+        preset="tiny",
+        steps=4,
+        motion_steps=4,
+        batch_size=8,
+        eval_episodes=2,
+        eval_batch_size=2,
+        episode_length=16,
+        image_size=32,
+    ),
     "cpu": Scale(preset="tiny", steps=1500, motion_steps=1500, batch_size=64),
     "gpu": Scale(
-        preset="small", steps=20000, motion_steps=20000, batch_size=64, eval_batch_size=25,
-        eval_sampler=("--policy.noise_scheduler_type=DDPM", "--policy.num_inference_steps=100",
-                      "--policy.clip_sample=true"),
+        preset="small",
+        steps=20000,
+        motion_steps=20000,
+        batch_size=64,
+        eval_batch_size=25,
+        eval_sampler=(
+            "--policy.noise_scheduler_type=DDPM",
+            "--policy.num_inference_steps=100",
+            "--policy.clip_sample=true",
+        ),
         dit_x2_overrides=("--policy.dit_preset=base",),
         diffusion_overrides=("--policy.down_dims=[256,512,1024]",),
     ),
@@ -104,9 +130,16 @@ def git_commit() -> str:
     """HEAD of the checkout this module runs from, marked when tracked files differ from it."""
     here = Path(__file__).resolve().parent
     try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True, cwd=here).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True,
-                               check=True, cwd=here).stdout.strip()
+        head = subprocess.run(
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True, cwd=here
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=here,
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return f"{head} (working tree modified)" if dirty else head
@@ -114,15 +147,21 @@ def git_commit() -> str:
 
 def machine() -> dict:
     cpu = platform.processor()
-    try:
-        cpu = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                   if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
+    with contextlib.suppress(OSError, StopIteration):
+        cpu = next(
+            line.split(":", 1)[1].strip()
+            for line in Path("/proc/cpuinfo").read_text().splitlines()
+            if line.startswith("model name")
+        )
     import torch
 
-    return {"cpu": cpu, "cores": os.cpu_count(), "torch": torch.__version__, "python": platform.python_version(),
-            "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None}
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "torch": torch.__version__,
+        "python": platform.python_version(),
+        "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
+    }
 
 
 @dataclass
@@ -137,55 +176,113 @@ class CellRunner:
         log.parent.mkdir(parents=True, exist_ok=True)
         self.commands.append(" ".join(command))
         print(f"    $ {' '.join(command)}", flush=True)
-        env = {**os.environ, "HF_HUB_OFFLINE": os.environ.get("HF_HUB_OFFLINE", "1"),
-               "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+        env = {
+            **os.environ,
+            "HF_HUB_OFFLINE": os.environ.get("HF_HUB_OFFLINE", "1"),
+            "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+        }
         started = time.time()
         with open(log, "w") as handle:
             process = subprocess.run(command, stdout=handle, stderr=subprocess.STDOUT, env=env)
         if process.returncode != 0:
-            raise RuntimeError(f"failed ({process.returncode}): {' '.join(command)}\n{log.read_text()[-3000:]}")
+            raise RuntimeError(
+                f"failed ({process.returncode}): {' '.join(command)}\n{log.read_text()[-3000:]}"
+            )
         return time.time() - started
 
     # --- artifacts shared between cells ---------------------------------------------------------
     def dataset(self, task: str, mode: str, episodes: int) -> Path:
         root = self.work / "data" / task / f"{mode}{episodes}"
         if not (root / "meta" / "info.json").exists():
-            self.run([bin_path("codig-collect-metaworld"), f"--task={task}", f"--mode={mode}", f"--episodes={episodes}",
-                      "--seed-start=0", f"--image-size={self.scale.image_size}",
-                      "--only-successful", f"--root={root}", f"--repo-id=local/{task}_{mode}{episodes}",
-                      "--overwrite", "--quiet"], self.work / "logs" / f"collect_{task}_{mode}{episodes}.log")
+            self.run(
+                [
+                    bin_path("codig-collect-metaworld"),
+                    f"--task={task}",
+                    f"--mode={mode}",
+                    f"--episodes={episodes}",
+                    "--seed-start=0",
+                    f"--image-size={self.scale.image_size}",
+                    "--only-successful",
+                    f"--root={root}",
+                    f"--repo-id=local/{task}_{mode}{episodes}",
+                    "--overwrite",
+                    "--quiet",
+                ],
+                self.work / "logs" / f"collect_{task}_{mode}{episodes}.log",
+            )
         return root
 
-    def train(self, policy_type: str, dataset: Path, output: Path, seed: int, steps: int, extra: list[str]) -> Path:
+    def train(
+        self, policy_type: str, dataset: Path, output: Path, seed: int, steps: int, extra: list[str]
+    ) -> Path:
         final = output / "checkpoints" / "last" / "pretrained_model"
         if not (final / "model.safetensors").exists():
             shutil.rmtree(output, ignore_errors=True)
-            self.run([bin_path("lerobot-train"), f"--policy.type={policy_type}", f"--dataset.repo_id=local/{dataset.name}",
-                      f"--dataset.root={dataset}", f"--output_dir={output}", f"--steps={steps}",
-                      f"--batch_size={self.scale.batch_size}", f"--save_freq={steps}", f"--log_freq={max(steps // 20, 1)}",
-                      "--num_workers=0", f"--seed={seed}", f"--policy.device={self.device}", "--policy.push_to_hub=false",
-                      "--wandb.enable=false", *extra], output.parent / f"{output.name}.log")
+            self.run(
+                [
+                    bin_path("lerobot-train"),
+                    f"--policy.type={policy_type}",
+                    f"--dataset.repo_id=local/{dataset.name}",
+                    f"--dataset.root={dataset}",
+                    f"--output_dir={output}",
+                    f"--steps={steps}",
+                    f"--batch_size={self.scale.batch_size}",
+                    f"--save_freq={steps}",
+                    f"--log_freq={max(steps // 20, 1)}",
+                    "--num_workers=0",
+                    f"--seed={seed}",
+                    f"--policy.device={self.device}",
+                    "--policy.push_to_hub=false",
+                    "--wandb.enable=false",
+                    *extra,
+                ],
+                output.parent / f"{output.name}.log",
+            )
         return final
 
     def codig_options(self) -> list[str]:
         size = self.scale.image_size
-        return [f"--policy.dit_preset={self.scale.preset}", f"--policy.image_size=[{size},{size}]",
-                f"--policy.scheduler_warmup_steps={min(500, self.scale.steps // 10)}"]
+        return [
+            f"--policy.dit_preset={self.scale.preset}",
+            f"--policy.image_size=[{size},{size}]",
+            f"--policy.scheduler_warmup_steps={min(500, self.scale.steps // 10)}",
+        ]
 
     def prior(self, task: str, motions: int, seed: int, size: str) -> Path:
         dataset = self.dataset(task, "motion", motions)
         extra = self.codig_options() + (list(self.scale.dit_x2_overrides) if size == "x2" else [])
-        return self.train("codig_motion", dataset, prior_dir(self.work, task, seed, motions, size),
-                          seed, self.scale.motion_steps, extra)
+        return self.train(
+            "codig_motion",
+            dataset,
+            prior_dir(self.work, task, seed, motions, size),
+            seed,
+            self.scale.motion_steps,
+            extra,
+        )
 
-    def evaluate(self, checkpoint: Path, task: str, seed_start: int, episodes: int, extra: list[str], eval_dir: Path) -> dict:
+    def evaluate(
+        self, checkpoint: Path, task: str, seed_start: int, episodes: int, extra: list[str], eval_dir: Path
+    ) -> dict:
         """``lerobot-eval`` on ``episodes`` episodes from env seed ``seed_start``; returns its eval_info.json."""
         shutil.rmtree(eval_dir, ignore_errors=True)
-        self.run([bin_path("lerobot-eval"), f"--policy.path={checkpoint}", "--env.type=metaworld_fast", f"--env.task={task}",
-                  f"--env.image_size={self.scale.image_size}", f"--env.episode_length={self.scale.episode_length}",
-                  f"--eval.n_episodes={episodes}", f"--eval.batch_size={min(self.scale.eval_batch_size, episodes)}",
-                  f"--seed={seed_start}", f"--policy.device={self.device}", *self.scale.eval_sampler, *extra,
-                  f"--output_dir={eval_dir}"], eval_dir.parent / f"{eval_dir.name}.log")
+        self.run(
+            [
+                bin_path("lerobot-eval"),
+                f"--policy.path={checkpoint}",
+                "--env.type=metaworld_fast",
+                f"--env.task={task}",
+                f"--env.image_size={self.scale.image_size}",
+                f"--env.episode_length={self.scale.episode_length}",
+                f"--eval.n_episodes={episodes}",
+                f"--eval.batch_size={min(self.scale.eval_batch_size, episodes)}",
+                f"--seed={seed_start}",
+                f"--policy.device={self.device}",
+                *self.scale.eval_sampler,
+                *extra,
+                f"--output_dir={eval_dir}",
+            ],
+            eval_dir.parent / f"{eval_dir.name}.log",
+        )
         return json.loads((eval_dir / "eval_info.json").read_text())
 
     # --- one cell ----------------------------------------------------------------------------
@@ -198,32 +295,68 @@ class CellRunner:
             checkpoint = self.prior(task, row.motion_demos, seed, row.size)
         else:
             visual = self.dataset(task, "visual", row.visual_demos)
-            extra = self.codig_options() if row.policy_type != "diffusion" else [
-                "--policy.pretrained_backbone_weights=null", "--policy.use_group_norm=true", "--policy.horizon=16",
-                "--policy.n_action_steps=8", *self.scale.diffusion_overrides]
+            extra = (
+                self.codig_options()
+                if row.policy_type != "diffusion"
+                else [
+                    "--policy.pretrained_backbone_weights=null",
+                    "--policy.use_group_norm=true",
+                    "--policy.horizon=16",
+                    "--policy.n_action_steps=8",
+                    *self.scale.diffusion_overrides,
+                ]
+            )
             if row.size == "x2":
                 extra += list(self.scale.dit_x2_overrides)
             if row.policy_type == "codig_guidance":
-                extra.append(f"--policy.motion_prior_path={self.prior(task, row.motion_demos, seed, row.size)}")
+                extra.append(
+                    f"--policy.motion_prior_path={self.prior(task, row.motion_demos, seed, row.size)}"
+                )
             if row.pretrain:
                 extra.append(f"--policy.init_from={self.prior(task, row.motion_demos, seed, row.size)}")
             checkpoint = self.train(row.policy_type, visual, run_dir / "train", seed, self.scale.steps, extra)
         trained = time.time()
 
-        info = self.evaluate(checkpoint, task, EVAL_SEED_START, self.scale.eval_episodes, [], run_dir / "eval")
+        info = self.evaluate(
+            checkpoint, task, EVAL_SEED_START, self.scale.eval_episodes, [], run_dir / "eval"
+        )
         overall = info["overall"]
         params = json.loads((checkpoint / "config.json").read_text())
         return {
-            "task": task, "row": row_name, "label": row.label, "train_seed": seed, "policy_type": row.policy_type,
-            "visual_demos": row.visual_demos, "motion_demos": row.motion_demos,
+            "task": task,
+            "row": row_name,
+            "label": row.label,
+            "train_seed": seed,
+            "policy_type": row.policy_type,
+            "visual_demos": row.visual_demos,
+            "motion_demos": row.motion_demos,
             "demo_seeds": "0..N-1 (successful expert episodes only)",
             "eval_seeds": [EVAL_SEED_START, EVAL_SEED_START + self.scale.eval_episodes - 1],
-            "training_steps": self.scale.steps if row.policy_type != "codig_motion" else self.scale.motion_steps,
-            "scale": asdict(self.scale), "success_rate": overall["pc_success"], "episodes": overall["n_episodes"],
-            "per_episode_success": info["per_task"][0]["metrics"]["successes"] if info.get("per_task") else None,
-            "train_wall_s": round(trained - started, 1), "eval_wall_s": round(time.time() - trained, 1),
-            "policy_config": {k: params.get(k) for k in ("type", "dit_preset", "dit_hidden_dim", "down_dims", "motion_prior_path", "init_from")},
-            "git_commit": git_commit(), "machine": machine(), "commands": self.commands,
+            "training_steps": self.scale.steps
+            if row.policy_type != "codig_motion"
+            else self.scale.motion_steps,
+            "scale": asdict(self.scale),
+            "success_rate": overall["pc_success"],
+            "episodes": overall["n_episodes"],
+            "per_episode_success": info["per_task"][0]["metrics"]["successes"]
+            if info.get("per_task")
+            else None,
+            "train_wall_s": round(trained - started, 1),
+            "eval_wall_s": round(time.time() - trained, 1),
+            "policy_config": {
+                k: params.get(k)
+                for k in (
+                    "type",
+                    "dit_preset",
+                    "dit_hidden_dim",
+                    "down_dims",
+                    "motion_prior_path",
+                    "init_from",
+                )
+            },
+            "git_commit": git_commit(),
+            "machine": machine(),
+            "commands": self.commands,
         }
 
 
@@ -251,7 +384,9 @@ def cell_file(results: Path, task: str, row: str, seed: int) -> Path:
 
 def run_sweep(args: argparse.Namespace) -> int:
     scale = SCALES[args.scale]
-    runner = CellRunner(work=args.work.resolve(), results=args.results.resolve(), scale=scale, device=args.device)
+    runner = CellRunner(
+        work=args.work.resolve(), results=args.results.resolve(), scale=scale, device=args.device
+    )
     cells = [(task, row, seed) for seed in args.seeds for task in args.tasks for row in args.rows]
     todo = [cell for cell in cells if not cell_file(runner.results, *cell).exists()]
     print(f"{len(cells) - len(todo)}/{len(cells)} cells done; running {len(todo)}", flush=True)
@@ -265,8 +400,11 @@ def run_sweep(args: argparse.Namespace) -> int:
                 return 1
             continue
         write_json_atomically(cell_file(runner.results, task, row, seed), result)
-        print(f"    success {result['success_rate']:.1f}% over {result['episodes']} episodes "
-              f"(train {result['train_wall_s']:.0f} s, eval {result['eval_wall_s']:.0f} s)", flush=True)
+        print(
+            f"    success {result['success_rate']:.1f}% over {result['episodes']} episodes "
+            f"(train {result['train_wall_s']:.0f} s, eval {result['eval_wall_s']:.0f} s)",
+            flush=True,
+        )
     return 0
 
 
@@ -284,27 +422,46 @@ def guidance_scale_study(args: argparse.Namespace) -> int:
     the states it knows. Resumable: scales already in the result file are skipped.
     """
     scale = SCALES[args.scale]
-    runner = CellRunner(work=args.work.resolve(), results=args.results.resolve(), scale=scale, device=args.device)
+    runner = CellRunner(
+        work=args.work.resolve(), results=args.results.resolve(), scale=scale, device=args.device
+    )
     row = ROWS[args.row]
     if row.policy_type != "codig_guidance":
-        raise SystemExit(f"--row={args.row} is a {row.policy_type} row; the guidance scale exists only for "
-                         f"codig_guidance rows: {[name for name, r in ROWS.items() if r.policy_type == 'codig_guidance']}")
+        raise SystemExit(
+            f"--row={args.row} is a {row.policy_type} row; the guidance scale exists only for "
+            f"codig_guidance rows: {[name for name, r in ROWS.items() if r.policy_type == 'codig_guidance']}"
+        )
     last_seed = args.seed_start + -(-args.episodes // scale.eval_batch_size) * scale.eval_batch_size - 1
     if args.seed_start < VALIDATION_SEEDS.start or last_seed >= VALIDATION_SEEDS.stop:
-        raise SystemExit(f"--seed-start={args.seed_start} with {args.episodes} episodes uses seeds up to {last_seed}; "
-                         f"validation seeds must lie in [{VALIDATION_SEEDS.start}, {VALIDATION_SEEDS.stop}) so that "
-                         "they are neither demonstration nor evaluation seeds")
+        raise SystemExit(
+            f"--seed-start={args.seed_start} with {args.episodes} episodes uses seeds up to {last_seed}; "
+            f"validation seeds must lie in [{VALIDATION_SEEDS.start}, {VALIDATION_SEEDS.stop}) so that "
+            "they are neither demonstration nor evaluation seeds"
+        )
     run_dir = cell_run_dir(runner.work, args.task, args.seed, args.row)
     checkpoint = run_dir / "train" / "checkpoints" / "last" / "pretrained_model"
     if not (checkpoint / "model.safetensors").exists():
-        raise SystemExit(f"no trained {args.row} checkpoint for {args.task} seed {args.seed} at {checkpoint}; train it "
-                         f"first: python -m lerobot_codig.bench run --tasks {args.task} --rows {args.row} --seeds {args.seed}")
+        raise SystemExit(
+            f"no trained {args.row} checkpoint for {args.task} seed {args.seed} at {checkpoint}; train it "
+            f"first: python -m lerobot_codig.bench run --tasks {args.task} --rows {args.row} --seeds {args.seed}"
+        )
     target = runner.results / "guidance_scale" / f"{args.task}__{args.row}__seed{args.seed}.json"
-    study = json.loads(target.read_text()) if target.exists() else {
-        "task": args.task, "row": args.row, "train_seed": args.seed, "checkpoint": str(checkpoint), "scales": {}}
+    study = (
+        json.loads(target.read_text())
+        if target.exists()
+        else {
+            "task": args.task,
+            "row": args.row,
+            "train_seed": args.seed,
+            "checkpoint": str(checkpoint),
+            "scales": {},
+        }
+    )
     if study.get("validation_seeds", [args.seed_start, last_seed]) != [args.seed_start, last_seed]:
-        raise SystemExit(f"{target} was measured on seeds {study['validation_seeds']}, not {[args.seed_start, last_seed]}; "
-                         "use the same --seed-start/--episodes or move the file away")
+        raise SystemExit(
+            f"{target} was measured on seeds {study['validation_seeds']}, not {[args.seed_start, last_seed]}; "
+            "use the same --seed-start/--episodes or move the file away"
+        )
     study["validation_seeds"] = [args.seed_start, last_seed]
     for w in args.scales:
         key = f"{w:g}"
@@ -313,18 +470,33 @@ def guidance_scale_study(args: argparse.Namespace) -> int:
             continue
         runner.commands = []
         started = time.time()
-        info = runner.evaluate(checkpoint, args.task, args.seed_start, args.episodes,
-                               [f"--policy.guidance_scale={w}"], runner.work / "guidance_scale" / args.task /
-                               f"seed{args.seed}" / args.row / f"w{key}")
+        info = runner.evaluate(
+            checkpoint,
+            args.task,
+            args.seed_start,
+            args.episodes,
+            [f"--policy.guidance_scale={w}"],
+            runner.work / "guidance_scale" / args.task / f"seed{args.seed}" / args.row / f"w{key}",
+        )
         study["scales"][key] = {
-            "guidance_scale": w, "success_rate": info["overall"]["pc_success"], "episodes": info["overall"]["n_episodes"],
-            "per_episode_success": info["per_task"][0]["metrics"]["successes"] if info.get("per_task") else None,
-            "eval_wall_s": round(time.time() - started, 1), "commands": runner.commands,
-            "git_commit": git_commit(), "machine": machine()}
+            "guidance_scale": w,
+            "success_rate": info["overall"]["pc_success"],
+            "episodes": info["overall"]["n_episodes"],
+            "per_episode_success": info["per_task"][0]["metrics"]["successes"]
+            if info.get("per_task")
+            else None,
+            "eval_wall_s": round(time.time() - started, 1),
+            "commands": runner.commands,
+            "git_commit": git_commit(),
+            "machine": machine(),
+        }
         study["command"] = args.command_line
         write_json_atomically(target, study)
-        print(f"w={key}: {study['scales'][key]['success_rate']:.1f}% over {study['scales'][key]['episodes']} "
-              f"validation episodes", flush=True)
+        print(
+            f"w={key}: {study['scales'][key]['success_rate']:.1f}% over {study['scales'][key]['episodes']} "
+            f"validation episodes",
+            flush=True,
+        )
     return 0
 
 
@@ -346,7 +518,9 @@ def open_loop_fit(args: argparse.Namespace) -> int:
     work, scale = args.work.resolve(), SCALES[args.scale]
     visual = work / "data" / args.task / "visual10"
     candidates = {"mm": prior_dir(work, args.task, args.seed, ROWS["mm"].motion_demos, ROWS["mm"].size)}
-    candidates |= {row: cell_run_dir(work, args.task, args.seed, row) / "train" for row in ROWS if row != "mm"}
+    candidates |= {
+        row: cell_run_dir(work, args.task, args.seed, row) / "train" for row in ROWS if row != "mm"
+    }
     rows = {}
     for row, run_dir in candidates.items():
         checkpoint = run_dir / "checkpoints" / "last" / "pretrained_model"
@@ -357,7 +531,9 @@ def open_loop_fit(args: argparse.Namespace) -> int:
         policy = get_policy_class(config.type).from_pretrained(checkpoint, config=config)
         preprocessor, _ = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
         meta = LeRobotDataset("local/visual10", root=visual).meta
-        dataset = LeRobotDataset("local/visual10", root=visual, delta_timestamps=resolve_delta_timestamps(policy.config, meta))
+        dataset = LeRobotDataset(
+            "local/visual10", root=visual, delta_timestamps=resolve_delta_timestamps(policy.config, meta)
+        )
         frames = list(range(0, len(dataset), max(len(dataset) // 32, 1)))[:32]
         batch = preprocessor(torch.utils.data.default_collate([dataset[i] for i in frames]))
         policy.reset()
@@ -365,13 +541,24 @@ def open_loop_fit(args: argparse.Namespace) -> int:
         predicted = policy.predict_action_chunk(batch)
         start = policy.config.n_obs_steps - 1
         target = batch["action"][:, start : start + predicted.shape[1]]
-        rows[row] = {"normalized_mse": float(((predicted - target) ** 2).mean()),
-                     "mean_baseline_mse": float(((target - target.mean(dim=(0, 1))) ** 2).mean()),
-                     "frames": len(frames), "checkpoint": str(checkpoint)}
-        print(f"{row:<12} open-loop MSE {rows[row]['normalized_mse']:.3f} (predict-the-mean {rows[row]['mean_baseline_mse']:.3f})")
-    result = {"task": args.task, "train_seed": args.seed, "rows": rows, "sampler": list(scale.eval_sampler),
-              "command": args.command_line,
-              "git_commit": git_commit(), "machine": machine()}
+        rows[row] = {
+            "normalized_mse": float(((predicted - target) ** 2).mean()),
+            "mean_baseline_mse": float(((target - target.mean(dim=(0, 1))) ** 2).mean()),
+            "frames": len(frames),
+            "checkpoint": str(checkpoint),
+        }
+        print(
+            f"{row:<12} open-loop MSE {rows[row]['normalized_mse']:.3f} (predict-the-mean {rows[row]['mean_baseline_mse']:.3f})"
+        )
+    result = {
+        "task": args.task,
+        "train_seed": args.seed,
+        "rows": rows,
+        "sampler": list(scale.eval_sampler),
+        "command": args.command_line,
+        "git_commit": git_commit(),
+        "machine": machine(),
+    }
     target_file = args.results / "open_loop" / f"{args.task}__seed{args.seed}.json"
     target_file.parent.mkdir(parents=True, exist_ok=True)
     target_file.write_text(json.dumps(result, indent=2))
@@ -379,11 +566,15 @@ def open_loop_fit(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     commands = parser.add_subparsers(dest="command", required=True)
     sweep = commands.add_parser("run", help="run (or resume) a sweep of cells")
     sweep.add_argument("--tasks", type=lambda s: s.split(","), default=list(TASKS))
-    sweep.add_argument("--rows", type=lambda s: s.split(","), default=list(dict.fromkeys(TABLE1_ROWS + TABLE2_ROWS)))
+    sweep.add_argument(
+        "--rows", type=lambda s: s.split(","), default=list(dict.fromkeys(TABLE1_ROWS + TABLE2_ROWS))
+    )
     sweep.add_argument("--seeds", type=lambda s: [int(x) for x in s.split(",")], default=[1])
     sweep.add_argument("--scale", choices=sorted(SCALES), default="cpu")
     sweep.add_argument("--device", default="cpu")
@@ -393,17 +584,23 @@ def main(argv: list[str] | None = None) -> int:
     report = commands.add_parser("report", help="write RESULTS.md and plots from the cell files")
     report.add_argument("--results", type=Path, default=Path("results/metaworld"))
     report.add_argument("--output", type=Path, default=Path("RESULTS.md"))
-    fit = commands.add_parser("fit", help="diagnostic: open-loop fit of trained rows to their training actions")
+    fit = commands.add_parser(
+        "fit", help="diagnostic: open-loop fit of trained rows to their training actions"
+    )
     fit.add_argument("--task", default="box-close-v3", choices=TASKS)
     fit.add_argument("--seed", type=int, default=1)
     fit.add_argument("--scale", choices=sorted(SCALES), default="cpu")
     fit.add_argument("--work", type=Path, default=Path("outputs/bench"))
     fit.add_argument("--results", type=Path, default=Path("results/metaworld"))
-    study = commands.add_parser("guidance-scale", help="success of a trained CoDiG cell against w (Eq. 14), on validation seeds")
+    study = commands.add_parser(
+        "guidance-scale", help="success of a trained CoDiG cell against w (Eq. 14), on validation seeds"
+    )
     study.add_argument("--task", default="box-close-v3", choices=TASKS)
     study.add_argument("--row", default="codig", choices=sorted(ROWS))
     study.add_argument("--seed", type=int, default=1)
-    study.add_argument("--scales", type=lambda s: [float(x) for x in s.split(",")], default=[0.0, 0.5, 1.0, 1.5])
+    study.add_argument(
+        "--scales", type=lambda s: [float(x) for x in s.split(",")], default=[0.0, 0.5, 1.0, 1.5]
+    )
     study.add_argument("--seed-start", type=int, default=VALIDATION_SEEDS.start)
     study.add_argument("--episodes", type=int, default=30)
     study.add_argument("--scale", choices=sorted(SCALES), default="cpu")
@@ -411,7 +608,9 @@ def main(argv: list[str] | None = None) -> int:
     study.add_argument("--work", type=Path, default=Path("outputs/bench"))
     study.add_argument("--results", type=Path, default=Path("results/metaworld"))
     args = parser.parse_args(argv)
-    args.command_line = " ".join(["python -m lerobot_codig.bench", *(argv if argv is not None else sys.argv[1:])])
+    args.command_line = " ".join(
+        ["python -m lerobot_codig.bench", *(argv if argv is not None else sys.argv[1:])]
+    )
     for row in getattr(args, "rows", []):
         if row not in ROWS:
             parser.error(f"--rows: unknown row {row!r}; choose from {sorted(ROWS)}")

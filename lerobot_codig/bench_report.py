@@ -40,8 +40,14 @@ PAPER_TABLE2 = {
     "Open Fridge": {"codig_m10": 2, "codig": 0, "codig_m100": 0, "mm": 0, "dit_x2_pt": 2},
     "Close Fridge": {"codig_m10": 54, "codig": 58.67, "codig_m100": 44, "mm": 46, "dit_x2_pt": 54},
 }
-TABLE2_LABELS = {"codig_m10": "CoDiG 10(10)", "codig": "CoDiG 10(50)", "codig_m100": "CoDiG 10(100)",
-                 "mm": "MM 0(50)", "dit_x2_pt": "DiT x2 Pt. 10(50)", "dit_v50": "DiT 50 visual"}
+TABLE2_LABELS = {
+    "codig_m10": "CoDiG 10(10)",
+    "codig": "CoDiG 10(50)",
+    "codig_m100": "CoDiG 10(100)",
+    "mm": "MM 0(50)",
+    "dit_x2_pt": "DiT x2 Pt. 10(50)",
+    "dit_v50": "DiT 50 visual",
+}
 
 
 def load_cells(results: Path) -> dict[tuple[str, str], list[dict]]:
@@ -66,8 +72,13 @@ def mean_rate(cells: list[dict]) -> float | None:
 
 
 def table(cells, rows, labels, paper) -> list[str]:
-    header = "| MetaWorld task | " + " | ".join(labels[row] for row in rows) + " | paper (RLBench analogue): " + \
-        ", ".join(labels[row] for row in rows if row in next(iter(paper.values()))) + " |"
+    header = (
+        "| MetaWorld task | "
+        + " | ".join(labels[row] for row in rows)
+        + " | paper (RLBench analogue): "
+        + ", ".join(labels[row] for row in rows if row in next(iter(paper.values())))
+        + " |"
+    )
     lines = [header, "|" + "---|" * (len(rows) + 2)]
     for task in TASKS:
         if not any(cells.get((task, row)) for row in rows):
@@ -93,24 +104,32 @@ def fisher_exact_p(successes_a: int, n_a: int, successes_b: int, n_b: int) -> fl
 
 def pooled_successes(cells: list[dict]) -> tuple[int, int]:
     """Successes and episodes over all of a row's cells (every training seed's episodes pooled)."""
-    return (sum(round(cell["success_rate"] * cell["episodes"] / 100) for cell in cells),
-            sum(cell["episodes"] for cell in cells))
+    return (
+        sum(round(cell["success_rate"] * cell["episodes"] / 100) for cell in cells),
+        sum(cell["episodes"] for cell in cells),
+    )
 
 
 def verdicts(cells) -> list[str]:
     """CoDiG against DiT (the paper's comparison), its own prior (does the guidance help?), and each
     other baseline that has run: the larger DiT, the pretrained one, DiT on 5x the paired demos,
     LeRobot's; and CoDiG 10(10), whose prior sees no data DiT lacks, against DiT."""
-    comparisons = (("codig", "CoDiG", "dit", "DiT"), ("codig", "CoDiG", "mm", "its prior alone (MM)"),
-                   ("codig", "CoDiG", "dit_x2", "DiT x2"), ("codig", "CoDiG", "dit_x2_pt", "DiT x2 Pt."),
-                   ("codig", "CoDiG", "dit_v50", "DiT on 50 visual demos"),
-                   ("codig", "CoDiG", "diffusion", "LeRobot diffusion"), ("codig_m10", "CoDiG 10(10)", "dit", "DiT"))
+    comparisons = (
+        ("codig", "CoDiG", "dit", "DiT"),
+        ("codig", "CoDiG", "mm", "its prior alone (MM)"),
+        ("codig", "CoDiG", "dit_x2", "DiT x2"),
+        ("codig", "CoDiG", "dit_x2_pt", "DiT x2 Pt."),
+        ("codig", "CoDiG", "dit_v50", "DiT on 50 visual demos"),
+        ("codig", "CoDiG", "diffusion", "LeRobot diffusion"),
+        ("codig_m10", "CoDiG 10(10)", "dit", "DiT"),
+    )
     lines = []
     for task in TASKS:
         for row, row_label, other, label in comparisons:
             # Only the training seeds both rows have, so that neither side gets more seeds' episodes.
-            shared = ({cell["train_seed"] for cell in cells.get((task, row), [])}
-                      & {cell["train_seed"] for cell in cells.get((task, other), [])})
+            shared = {cell["train_seed"] for cell in cells.get((task, row), [])} & {
+                cell["train_seed"] for cell in cells.get((task, other), [])
+            }
             if not shared:
                 continue
             ours = [cell for cell in cells[(task, row)] if cell["train_seed"] in shared]
@@ -121,9 +140,12 @@ def verdicts(cells) -> list[str]:
             p_value = fisher_exact_p(wins_a, n_a, wins_b, n_b)
             significance = "significant at 5%" if p_value < 0.05 else "not significant at 5%"
             p_text = f"{p_value:.2f}" if p_value >= 0.01 else f"{p_value:.1e}"
-            lines.append(f"- {task}: {row_label} {word} {label}: {wins_a}/{n_a} vs {wins_b}/{n_b} "
-                         f"({rate_a:.0f}% vs {rate_b:.0f}%; Fisher exact p = {p_text}, {significance})"
-                         + per_seed_comparison(ours, baseline, row_label) + ".")
+            lines.append(
+                f"- {task}: {row_label} {word} {label}: {wins_a}/{n_a} vs {wins_b}/{n_b} "
+                f"({rate_a:.0f}% vs {rate_b:.0f}%; Fisher exact p = {p_text}, {significance})"
+                + per_seed_comparison(ours, baseline, row_label)
+                + "."
+            )
     return lines
 
 
@@ -157,14 +179,29 @@ def plot(cells, results: Path) -> list[str]:
             values = [mean_rate(cells.get((task, row), [])) for task in tasks]
             positions = [t + index * width for t in range(len(tasks))]
             axis.bar(positions, [v or 0 for v in values], width, label=ROWS[row].label)
-            for position, task, value in zip(positions, tasks, values):
+            for position, task, value in zip(positions, tasks, values, strict=True):
                 if value is None:  # not run yet: distinct from a measured 0%
-                    axis.text(position, 1, "not run", rotation=90, fontsize=5, ha="center", va="bottom", color="grey")
+                    axis.text(
+                        position,
+                        1,
+                        "not run",
+                        rotation=90,
+                        fontsize=5,
+                        ha="center",
+                        va="bottom",
+                        color="grey",
+                    )
                 # One dot per training seed where there are several, so a mean never hides their spread.
                 seed_rates = [cell["success_rate"] for cell in cells.get((task, row), [])]
                 if len(seed_rates) > 1:
-                    axis.scatter([position] * len(seed_rates), seed_rates, s=8, color="black", zorder=3,
-                                 label=None if seed_dots_labelled else "one training seed")
+                    axis.scatter(
+                        [position] * len(seed_rates),
+                        seed_rates,
+                        s=8,
+                        color="black",
+                        zorder=3,
+                        label=None if seed_dots_labelled else "one training seed",
+                    )
                     seed_dots_labelled = True
         axis.set_xticks([t + 0.4 - width / 2 for t in range(len(tasks))], tasks, rotation=15)
         axis.set_ylabel("success (%)")
@@ -173,12 +210,16 @@ def plot(cells, results: Path) -> list[str]:
         figure.tight_layout()
         figure.savefig(results / "table1.png", dpi=120)
         written.append("table1.png")
-    tasks = [task for task in TASKS if any(cells.get((task, row)) for row in ("codig_m10", "codig", "codig_m100"))]
+    tasks = [
+        task for task in TASKS if any(cells.get((task, row)) for row in ("codig_m10", "codig", "codig_m100"))
+    ]
     if tasks:
         figure, axis = plt.subplots(figsize=(5, 3.5))
         for task in tasks:
-            points = [(count, mean_rate(cells.get((task, row), []))) for count, row in
-                      ((10, "codig_m10"), (50, "codig"), (100, "codig_m100"))]
+            points = [
+                (count, mean_rate(cells.get((task, row), [])))
+                for count, row in ((10, "codig_m10"), (50, "codig"), (100, "codig_m100"))
+            ]
             points = [(x, y) for x, y in points if y is not None]
             axis.plot([x for x, _ in points], [y for _, y in points], marker="o", label=task)
         axis.set_xlabel("motion-only demos for the prior")
@@ -200,16 +241,23 @@ def diffusion_cost_sentence(results: Path) -> str:
     if "diffusion" not in candidates or "codig_dit" not in candidates:
         return ""
     ratio = candidates["diffusion"]["median_ms"] / candidates["codig_dit"]["median_ms"]
-    return (f" On the CPU its training step costs {ratio:.0f}x the tiny DiT's "
-            f"(`{benchmark.relative_to(results.parent.parent)}`), so at the shared number of steps a diffusion cell "
-            "takes well over the 20-minute CPU budget, and the sweep runs that row last.")
+    return (
+        f" On the CPU its training step costs {ratio:.0f}x the tiny DiT's "
+        f"(`{benchmark.relative_to(results.parent.parent)}`), so at the shared number of steps a diffusion cell "
+        "takes well over the 20-minute CPU budget, and the sweep runs that row last."
+    )
 
 
 def write_report(results: Path, output: Path) -> int:
     cells = load_cells(results)
     every = [cell for group in cells.values() for cell in group]
     commits = sorted({cell["git_commit"][:10] for cell in every})
-    machines = sorted({f"{cell['machine']['cpu']} ({cell['machine']['cores']} cores, torch {cell['machine']['torch']})" for cell in every})
+    machines = sorted(
+        {
+            f"{cell['machine']['cpu']} ({cell['machine']['cores']} cores, torch {cell['machine']['torch']})"
+            for cell in every
+        }
+    )
     scales = sorted({json.dumps(cell["scale"], sort_keys=True) for cell in every})
     images = plot(cells, results)
     relative = results.relative_to(output.parent) if results.is_relative_to(output.parent) else results
@@ -239,7 +287,7 @@ def write_report(results: Path, output: Path) -> int:
         "DiT x2 has about as many parameters as CoDiG's prior + guidance (2.7M). LeRobot's `diffusion` "
         f"keeps its ResNet-18 trunk (11M), the smallest LeRobot allows.{diffusion_cost_sentence(results)} "
         "Note that the paper's Table 1 CoDiG column "
-        "equals its Table 2 \"10(10)\" column, i.e. its Table 1 CoDiG prior seems to be trained on the 10 demos' "
+        'equals its Table 2 "10(10)" column, i.e. its Table 1 CoDiG prior seems to be trained on the 10 demos\' '
         "motions only; here, as specified, Table 1's CoDiG uses the 50-motion prior (the 10(10) variant is in Table 2).",
         "",
         *verdicts(cells),
@@ -253,43 +301,60 @@ def write_report(results: Path, output: Path) -> int:
         *table(cells, TABLE2_ROWS, TABLE2_LABELS, PAPER_TABLE2),
         "",
         "Motion sets contain the visual demos' own motions plus further expert episodes (seeds 0..N-1), as in the "
-        "paper's 10 (+40) and 10 (+90). \"DiT 50 visual\" answers how many paired demos the motion data is worth.",
+        'paper\'s 10 (+40) and 10 (+90). "DiT 50 visual" answers how many paired demos the motion data is worth.',
         "",
     ]
     for image in images:
         lines += [f"![{image}]({relative}/{image})", ""]
     fits = sorted((results / "open_loop").glob("*.json"))
     if fits:
-        lines += ["## Diagnostic: open-loop fit to the training actions", "",
-                  "Normalized-action MSE of sampled chunks against the demonstrated actions on frames of the 10 "
-                  "training demos (`python -m lerobot_codig.bench fit`), against predicting the mean action. A weak signal "
-                  "here: the scripted experts' actions are saturated (mostly ±1) and switch often, so a chunk that "
-                  "switches a step early scores badly yet succeeds (door-close).", "",
-                  "| task | seed | " + " | ".join(ROWS[row].label for row in ROWS) + " | predict-the-mean |",
-                  "|" + "---|" * (len(ROWS) + 3)]
+        lines += [
+            "## Diagnostic: open-loop fit to the training actions",
+            "",
+            "Normalized-action MSE of sampled chunks against the demonstrated actions on frames of the 10 "
+            "training demos (`python -m lerobot_codig.bench fit`), against predicting the mean action. A weak signal "
+            "here: the scripted experts' actions are saturated (mostly ±1) and switch often, so a chunk that "
+            "switches a step early scores badly yet succeeds (door-close).",
+            "",
+            "| task | seed | " + " | ".join(ROWS[row].label for row in ROWS) + " | predict-the-mean |",
+            "|" + "---|" * (len(ROWS) + 3),
+        ]
         for file in fits:
             fit = json.loads(file.read_text())
-            values = [f"{fit['rows'][row]['normalized_mse']:.3f}" if row in fit["rows"] else "—" for row in ROWS]
+            values = [
+                f"{fit['rows'][row]['normalized_mse']:.3f}" if row in fit["rows"] else "—" for row in ROWS
+            ]
             baseline = next(iter(fit["rows"].values()))["mean_baseline_mse"] if fit["rows"] else float("nan")
-            lines.append(f"| {fit['task']} | {fit['train_seed']} | " + " | ".join(values) + f" | {baseline:.3f} |")
+            lines.append(
+                f"| {fit['task']} | {fit['train_seed']} | " + " | ".join(values) + f" | {baseline:.3f} |"
+            )
         lines.append("")
     studies = sorted((results / "guidance_scale").glob("*.json"))
     if studies:
         weights = sorted({float(w) for file in studies for w in json.loads(file.read_text())["scales"]})
-        lines += ["## Diagnostic: guidance scale w (Eq. 14) on validation seeds", "",
-                  "Success (%) of a trained CoDiG cell with its guidance term scaled by w "
-                  "(`python -m lerobot_codig.bench guidance-scale`), on validation seeds from the demonstration range, "
-                  "never the evaluation seeds above. w = 1 is the paper's composition; w = 0 samples the frozen prior "
-                  "alone (bitwise, tested), i.e. the MM policy on these seeds.", "",
-                  "| task | row | seed | validation seeds | " + " | ".join(f"w={w:g}" for w in weights) + " |",
-                  "|" + "---|" * (len(weights) + 4)]
+        lines += [
+            "## Diagnostic: guidance scale w (Eq. 14) on validation seeds",
+            "",
+            "Success (%) of a trained CoDiG cell with its guidance term scaled by w "
+            "(`python -m lerobot_codig.bench guidance-scale`), on validation seeds from the demonstration range, "
+            "never the evaluation seeds above. w = 1 is the paper's composition; w = 0 samples the frozen prior "
+            "alone (bitwise, tested), i.e. the MM policy on these seeds.",
+            "",
+            "| task | row | seed | validation seeds | " + " | ".join(f"w={w:g}" for w in weights) + " |",
+            "|" + "---|" * (len(weights) + 4),
+        ]
         for file in studies:
             study = json.loads(file.read_text())
-            values = [f"{study['scales'][f'{w:g}']['success_rate']:.0f}" if f"{w:g}" in study["scales"] else "—" for w in weights]
+            values = [
+                f"{study['scales'][f'{w:g}']['success_rate']:.0f}" if f"{w:g}" in study["scales"] else "—"
+                for w in weights
+            ]
             first, last = study["validation_seeds"]
             episodes = next(iter(study["scales"].values()))["episodes"] if study["scales"] else 0
-            lines.append(f"| {study['task']} | {ROWS[study['row']].label} | {study['train_seed']} | "
-                         f"{first}-{last} ({episodes} episodes) | " + " | ".join(values) + " |")
+            lines.append(
+                f"| {study['task']} | {ROWS[study['row']].label} | {study['train_seed']} | "
+                f"{first}-{last} ({episodes} episodes) | " + " | ".join(values) + " |"
+            )
         lines.append("")
     if notes_file.exists():
         lines += ["## Findings", "", notes_file.read_text().strip(), ""]

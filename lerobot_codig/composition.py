@@ -173,8 +173,9 @@ def sample_actions(
     """Ancestral sampling, Eq. 13, with the (possibly composed) noise prediction of Eq. 14.
 
     The observations are encoded once per chunk; each denoising step only runs the action
-    networks. ``initial_noise`` is x_T (drawn from N(0, I) when not given). The reverse kernel itself is the scheduler's ``step`` (diffusers' DDPMScheduler for
-    Eq. 13, or DDIMScheduler for fewer steps).
+    networks. ``initial_noise`` is x_T (drawn from N(0, I) when not given). The reverse kernel
+    itself is the scheduler's ``step`` (diffusers' DDPMScheduler for Eq. 13, or DDIMScheduler for
+    fewer steps).
     """
     require_epsilon_prediction(scheduler)
     reference = next(iter(observations.values()))

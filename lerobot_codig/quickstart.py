@@ -23,7 +23,11 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from lerobot_codig.data.collect_metaworld import EVAL_SEED_START, MOTION_DEMO_SEED_START, VISUAL_DEMO_SEED_START
+from lerobot_codig.data.collect_metaworld import (
+    EVAL_SEED_START,
+    MOTION_DEMO_SEED_START,
+    VISUAL_DEMO_SEED_START,
+)
 
 
 @dataclass(frozen=True)
@@ -45,10 +49,17 @@ class QuickstartPlan:
     seed: int = 1000
 
 
-QUICK = dict(
-    visual_demos=3, motion_demos=10, motion_steps=200, guidance_steps=150, dit_steps=150,
-    batch_size=16, eval_episodes=2, eval_batch_size=2, episode_length=120,
-)
+QUICK = {
+    "visual_demos": 3,
+    "motion_demos": 10,
+    "motion_steps": 200,
+    "guidance_steps": 150,
+    "dit_steps": 150,
+    "batch_size": 16,
+    "eval_episodes": 2,
+    "eval_batch_size": 2,
+    "episode_length": 120,
+}
 
 
 def bin_path(name: str) -> str:
@@ -60,7 +71,11 @@ def run(command: list[str], log: Path) -> None:
     """Run one stage, its full output in ``log``; fail with the log's tail if it fails."""
     log.parent.mkdir(parents=True, exist_ok=True)
     print(f"  $ {' '.join(command)}", flush=True)
-    env = {**os.environ, "HF_HUB_OFFLINE": os.environ.get("HF_HUB_OFFLINE", "1"), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    env = {
+        **os.environ,
+        "HF_HUB_OFFLINE": os.environ.get("HF_HUB_OFFLINE", "1"),
+        "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+    }
     with open(log, "w") as handle:
         process = subprocess.run(command, stdout=handle, stderr=subprocess.STDOUT, env=env)
     if process.returncode != 0:
@@ -68,7 +83,9 @@ def run(command: list[str], log: Path) -> None:
         raise SystemExit(f"stage failed ({process.returncode}); last lines of {log}:\n{tail}")
 
 
-def train_command(plan: QuickstartPlan, policy_type: str, dataset: Path, output: Path, steps: int, extra: list[str]) -> list[str]:
+def train_command(
+    plan: QuickstartPlan, policy_type: str, dataset: Path, output: Path, steps: int, extra: list[str]
+) -> list[str]:
     return [
         bin_path("lerobot-train"),
         f"--policy.type={policy_type}",
@@ -96,9 +113,13 @@ def checkpoint(output: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--output", type=Path, default=Path("outputs/quickstart"))
-    parser.add_argument("--quick", action="store_true", help="fewer demos, steps and episodes: a first look in minutes")
+    parser.add_argument(
+        "--quick", action="store_true", help="fewer demos, steps and episodes: a first look in minutes"
+    )
     parser.add_argument("--task", default=QuickstartPlan.task)
     parser.add_argument("--fresh", action="store_true", help="delete --output first instead of resuming")
     args = parser.parse_args(argv)
@@ -112,58 +133,106 @@ def main(argv: list[str] | None = None) -> int:
     logs = output / "logs"
 
     visual, motion = output / "data" / "visual", output / "data" / "motion"
-    print(f"[1/5] collecting {plan.visual_demos} visual and {plan.motion_demos} motion-only demos of {plan.task}")
+    print(
+        f"[1/5] collecting {plan.visual_demos} visual and {plan.motion_demos} motion-only demos of {plan.task}"
+    )
     for mode, root, count, seed in (
         ("visual", visual, plan.visual_demos, VISUAL_DEMO_SEED_START),
         ("motion", motion, plan.motion_demos, MOTION_DEMO_SEED_START),
     ):
         if not (root / "meta" / "info.json").exists():
-            run([bin_path("codig-collect-metaworld"), f"--task={plan.task}", f"--mode={mode}",
-                 f"--episodes={count}", f"--seed-start={seed}", f"--image-size={plan.image_size}",
-                 f"--root={root}", f"--repo-id=local/{root.name}", "--only-successful", "--overwrite"],
-                logs / f"collect_{mode}.log")
+            run(
+                [
+                    bin_path("codig-collect-metaworld"),
+                    f"--task={plan.task}",
+                    f"--mode={mode}",
+                    f"--episodes={count}",
+                    f"--seed-start={seed}",
+                    f"--image-size={plan.image_size}",
+                    f"--root={root}",
+                    f"--repo-id=local/{root.name}",
+                    "--only-successful",
+                    "--overwrite",
+                ],
+                logs / f"collect_{mode}.log",
+            )
 
     runs = {
         "codig_motion": (motion, plan.motion_steps, []),
-        "codig_guidance": (visual, plan.guidance_steps, [f"--policy.motion_prior_path={checkpoint(output / 'train' / 'codig_motion')}"]),
+        "codig_guidance": (
+            visual,
+            plan.guidance_steps,
+            [f"--policy.motion_prior_path={checkpoint(output / 'train' / 'codig_motion')}"],
+        ),
         "codig_dit": (visual, plan.dit_steps, []),
     }
     for index, (policy_type, (dataset, steps, extra)) in enumerate(runs.items(), start=2):
         run_dir = output / "train" / policy_type
         print(f"[{min(index, 4)}/5] lerobot-train {policy_type} on {dataset.name} ({steps} steps)")
         if not (checkpoint(run_dir) / "model.safetensors").exists():
-            shutil.rmtree(run_dir, ignore_errors=True)  # a half-finished run: lerobot-train refuses existing dirs
-            run(train_command(plan, policy_type, dataset, run_dir, steps, extra), logs / f"train_{policy_type}.log")
+            shutil.rmtree(
+                run_dir, ignore_errors=True
+            )  # a half-finished run: lerobot-train refuses existing dirs
+            run(
+                train_command(plan, policy_type, dataset, run_dir, steps, extra),
+                logs / f"train_{policy_type}.log",
+            )
 
     print(f"[5/5] lerobot-eval on {plan.eval_episodes} held-out episodes (seeds {plan.seed}..)")
     assert plan.seed >= EVAL_SEED_START
     rows = []
-    for policy_type, (dataset, _, _) in runs.items():
+    for policy_type in runs:
         eval_dir = output / "eval" / policy_type
         info_file = eval_dir / "eval_info.json"
         if not info_file.exists():
             shutil.rmtree(eval_dir, ignore_errors=True)
-            run([bin_path("lerobot-eval"), f"--policy.path={checkpoint(output / 'train' / policy_type)}",
-                 "--env.type=metaworld_fast", f"--env.task={plan.task}", f"--env.image_size={plan.image_size}",
-                 f"--env.episode_length={plan.episode_length}", f"--eval.n_episodes={plan.eval_episodes}",
-                 f"--eval.batch_size={plan.eval_batch_size}", f"--seed={plan.seed}", "--policy.device=cpu",
-                 "--policy.noise_scheduler_type=DDIM", f"--policy.num_inference_steps={plan.eval_inference_steps}",
-                 f"--output_dir={eval_dir}"], logs / f"eval_{policy_type}.log")
+            run(
+                [
+                    bin_path("lerobot-eval"),
+                    f"--policy.path={checkpoint(output / 'train' / policy_type)}",
+                    "--env.type=metaworld_fast",
+                    f"--env.task={plan.task}",
+                    f"--env.image_size={plan.image_size}",
+                    f"--env.episode_length={plan.episode_length}",
+                    f"--eval.n_episodes={plan.eval_episodes}",
+                    f"--eval.batch_size={plan.eval_batch_size}",
+                    f"--seed={plan.seed}",
+                    "--policy.device=cpu",
+                    "--policy.noise_scheduler_type=DDIM",
+                    f"--policy.num_inference_steps={plan.eval_inference_steps}",
+                    f"--output_dir={eval_dir}",
+                ],
+                logs / f"eval_{policy_type}.log",
+            )
         overall = json.loads(info_file.read_text())["overall"]
         data_used = {
             "codig_motion": f"{plan.motion_demos} motion",
             "codig_guidance": f"{plan.visual_demos} visual + {plan.motion_demos} motion",
             "codig_dit": f"{plan.visual_demos} visual",
         }[policy_type]
-        rows.append({"policy": policy_type, "data": data_used, "success_rate": overall["pc_success"],
-                     "episodes": overall["n_episodes"], "videos": str(eval_dir / "videos")})
+        rows.append(
+            {
+                "policy": policy_type,
+                "data": data_used,
+                "success_rate": overall["pc_success"],
+                "episodes": overall["n_episodes"],
+                "videos": str(eval_dir / "videos"),
+            }
+        )
 
     from lerobot_codig.bench import git_commit, machine
 
-    summary = {"plan": asdict(plan), "rows": rows, "wall_time_s": round(time.time() - started, 1),
-               "command": " ".join(["python -m lerobot_codig.quickstart", *(argv if argv is not None else sys.argv[1:])]),
-               "git_commit": git_commit(), "machine": machine(),
-               "note": "wall time includes the stages run by this invocation only (finished stages are skipped)"}
+    summary = {
+        "plan": asdict(plan),
+        "rows": rows,
+        "wall_time_s": round(time.time() - started, 1),
+        "command": " ".join(
+            ["python -m lerobot_codig.quickstart", *(argv if argv is not None else sys.argv[1:])]
+        ),
+        "git_commit": git_commit(),
+        "machine": machine(),
+        "note": "wall time includes the stages run by this invocation only (finished stages are skipped)",
+    }
     (output / "summary.json").write_text(json.dumps(summary, indent=2))
     print()
     print(f"{'policy':<16}{'data used':<26}{'success %':>10}{'episodes':>10}")

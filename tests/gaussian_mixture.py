@@ -86,9 +86,12 @@ class LabelGuidanceNet(nn.Module):
         self.label_key = label_key
         self.num_train_timesteps = num_train_timesteps
         self.net = nn.Sequential(
-            nn.Linear(2 + 2 + 16, hidden), nn.SiLU(),
-            nn.Linear(hidden, hidden), nn.SiLU(),
-            nn.Linear(hidden, hidden), nn.SiLU(),
+            nn.Linear(2 + 2 + 16, hidden),
+            nn.SiLU(),
+            nn.Linear(hidden, hidden),
+            nn.SiLU(),
+            nn.Linear(hidden, hidden),
+            nn.SiLU(),
             nn.Linear(hidden, 2),
         )
 

@@ -32,7 +32,11 @@ def write_dataset(
     ``action_offset`` shifts the actions, so two datasets can have different statistics.
     """
     features = {
-        "observation.state": {"dtype": "float32", "shape": (state_dim,), "names": [f"s{i}" for i in range(state_dim)]},
+        "observation.state": {
+            "dtype": "float32",
+            "shape": (state_dim,),
+            "names": [f"s{i}" for i in range(state_dim)],
+        },
         "action": {"dtype": "float32", "shape": (action_dim,), "names": [f"a{i}" for i in range(action_dim)]},
     }
     if camera:

@@ -16,8 +16,15 @@ from lerobot_codig import bench
 
 @pytest.mark.slow
 def test_one_cell_then_resume_then_report(tmp_path, capsys):
-    arguments = ["run", "--scale=smoke", "--tasks=box-close-v3", "--rows=mm", f"--work={tmp_path / 'work'}",
-                 f"--results={tmp_path / 'results'}", "--stop-on-error"]
+    arguments = [
+        "run",
+        "--scale=smoke",
+        "--tasks=box-close-v3",
+        "--rows=mm",
+        f"--work={tmp_path / 'work'}",
+        f"--results={tmp_path / 'results'}",
+        "--stop-on-error",
+    ]
     assert bench.main(arguments) == 0
     cell = json.loads((tmp_path / "results/cells/box-close-v3__mm__seed1.json").read_text())
     assert cell["row"] == "mm" and cell["policy_type"] == "codig_motion" and cell["motion_demos"] == 50
@@ -66,21 +73,33 @@ def test_guidance_scale_study_on_validation_seeds(tmp_path, capsys):
     composed = work / "runs/box-close-v3/seed1/codig/train/checkpoints/last/pretrained_model"
     visual = LeRobotDataset("local/visual10", root=work / "data/box-close-v3/visual10")
     chunks = {}
-    for name, checkpoint, overrides in [("prior", prior, []), ("w0", composed, ["--guidance_scale=0"]),
-                                        ("w1", composed, ["--guidance_scale=1"])]:
+    for name, checkpoint, overrides in [
+        ("prior", prior, []),
+        ("w0", composed, ["--guidance_scale=0"]),
+        ("w1", composed, ["--guidance_scale=1"]),
+    ]:
         sampler = [flag.replace("--policy.", "--") for flag in bench.SCALES["smoke"].eval_sampler]
         config = PreTrainedConfig.from_pretrained(checkpoint, cli_overrides=sampler + overrides)
         policy = get_policy_class(config.type).from_pretrained(checkpoint, config=config).eval()
         preprocessor, _ = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
-        frames = LeRobotDataset("local/visual10", root=visual.root,
-                                delta_timestamps=resolve_delta_timestamps(policy.config, visual.meta))
+        frames = LeRobotDataset(
+            "local/visual10",
+            root=visual.root,
+            delta_timestamps=resolve_delta_timestamps(policy.config, visual.meta),
+        )
         batch = preprocessor(torch.utils.data.default_collate([frames[i] for i in (0, 20, 40)]))
-        noise = torch.randn(3, policy.config.horizon, policy.config.action_feature.shape[0],
-                            generator=torch.Generator().manual_seed(0))
+        noise = torch.randn(
+            3,
+            policy.config.horizon,
+            policy.config.action_feature.shape[0],
+            generator=torch.Generator().manual_seed(0),
+        )
         torch.manual_seed(0)  # for the scheduler's own draws, if any
         chunks[name] = policy.predict_action_chunk(batch, noise=noise)
     assert torch.equal(chunks["w0"], chunks["prior"])
-    assert (chunks["w1"] - chunks["prior"]).abs().max() > 1e-4  # the (briefly) trained guidance moves the samples
+    assert (
+        chunks["w1"] - chunks["prior"]
+    ).abs().max() > 1e-4  # the (briefly) trained guidance moves the samples
 
     capsys.readouterr()
     assert bench.main(study) == 0
@@ -118,16 +137,31 @@ def test_report_with_three_training_seeds_shows_spread_and_per_seed_ordering(tmp
     rates = {"codig": {1: 60.0, 2: 40.0, 3: 50.0}, "dit": {1: 32.0, 2: 44.0, 3: 30.0}, "mm": {1: 32.0}}
     for row, by_seed in rates.items():
         for seed, rate in by_seed.items():
-            bench.write_json_atomically(bench.cell_file(results, "drawer-open-v3", row, seed), {
-                "task": "drawer-open-v3", "row": row, "train_seed": seed, "success_rate": rate, "episodes": 50,
-                "git_commit": "0123456789abcdef", "machine": machine, "scale": {"name": "test"}})
+            bench.write_json_atomically(
+                bench.cell_file(results, "drawer-open-v3", row, seed),
+                {
+                    "task": "drawer-open-v3",
+                    "row": row,
+                    "train_seed": seed,
+                    "success_rate": rate,
+                    "episodes": 50,
+                    "git_commit": "0123456789abcdef",
+                    "machine": machine,
+                    "scale": {"name": "test"},
+                },
+            )
     report = tmp_path / "RESULTS.md"
     assert write_report(results, report) == 0
     text = report.read_text()
     table_row = next(line for line in text.splitlines() if line.startswith("| drawer-open-v3 |"))
     assert table_row.split(" | ")[1:4] == ["35.3 ± 7.6 (n=3)", "—", "50.0 ± 10.0 (n=3)"]  # DiT, DiT x2, CoDiG
-    assert ("CoDiG beats DiT: 75/150 vs 53/150 (50% vs 35%; Fisher exact p = 0.01, significant at 5%); "
-            "CoDiG higher on 2 of 3 training seeds (seed 1: 60 vs 32, seed 2: 40 vs 44, seed 3: 50 vs 30).") in text
+    assert (
+        "CoDiG beats DiT: 75/150 vs 53/150 (50% vs 35%; Fisher exact p = 0.01, significant at 5%); "
+        "CoDiG higher on 2 of 3 training seeds (seed 1: 60 vs 32, seed 2: 40 vs 44, seed 3: 50 vs 30)."
+    ) in text
     # MM has only seed 1: CoDiG is compared on seed 1 alone, with no per-seed clause.
-    assert "CoDiG beats its prior alone (MM): 30/50 vs 16/50 (60% vs 32%; Fisher exact p = 8.8e-03, significant at 5%)." in text
+    assert (
+        "CoDiG beats its prior alone (MM): 30/50 vs 16/50 (60% vs 32%; Fisher exact p = 8.8e-03, significant at 5%)."
+        in text
+    )
     assert (results / "table1.png").stat().st_size > 1000

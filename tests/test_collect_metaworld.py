@@ -15,10 +15,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import torch  # noqa: E402
-
-import lerobot_codig  # noqa: E402, F401
 from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
 from lerobot.envs.metaworld import TASK_DESCRIPTIONS  # noqa: E402
+
+import lerobot_codig  # noqa: E402, F401
 from lerobot_codig.data import collect_metaworld as cm  # noqa: E402
 from lerobot_codig.data.collect_metaworld import (  # noqa: E402
     EVAL_SEED_END,
@@ -275,8 +275,9 @@ def test_interrupted_collection_leaves_no_dataset(tmp_path, monkeypatch):
     monkeypatch.setattr(MetaworldFastEnv, "step", flaky_step)
     root = tmp_path / "mot"
     with pytest.raises(RuntimeError, match="simulated crash"):
-        collect_metaworld(root=root, repo_id="local/mot", episodes=3, mode="motion", max_steps=10,
-                          progress=False)
+        collect_metaworld(
+            root=root, repo_id="local/mot", episodes=3, mode="motion", max_steps=10, progress=False
+        )
     assert not root.exists()
     _no_leftovers(tmp_path)
 
@@ -311,6 +312,7 @@ def test_stock_backend_records_lerobot_480_images_and_same_data(tmp_path):
         use_videos=False, progress=False,
     )  # fmt: skip
     assert (stock["image_size"], stock["render_quality"]) == (480, "default")
+    assert fast["image_size"] == 96
     a = LeRobotDataset("local/stock", root=tmp_path / "stock")
     b = LeRobotDataset("local/fast", root=tmp_path / "fast")
     assert a.features["observation.image"]["shape"] == (480, 480, 3)

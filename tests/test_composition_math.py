@@ -171,7 +171,9 @@ def test_residual_loss_is_zero_at_the_exact_residual(scheduler):
     )
     from lerobot_codig.composition import denoising_loss
 
-    direct = denoising_loss(conditional, scheduler, points, observations, generator=torch.Generator().manual_seed(5))
+    direct = denoising_loss(
+        conditional, scheduler, points, observations, generator=torch.Generator().manual_seed(5)
+    )
     torch.testing.assert_close(residual, direct)
 
 

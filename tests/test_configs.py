@@ -22,7 +22,9 @@ def test_there_are_configs_for_every_policy_type():
 
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda path: path.stem)
 def test_config_parses_as_a_lerobot_train_config(path):
-    config = draccus.parse(config_class=TrainPipelineConfig, config_path=str(path), args=["--policy.device=cpu"])
+    config = draccus.parse(
+        config_class=TrainPipelineConfig, config_path=str(path), args=["--policy.device=cpu"]
+    )
     expected = json.loads(path.read_text())
     assert config.policy.type == expected["policy"]["type"]
     assert config.steps == expected["steps"] and config.batch_size == expected["batch_size"]
@@ -34,9 +36,21 @@ def test_config_parses_as_a_lerobot_train_config(path):
 @pytest.mark.slow
 def test_motion_config_trains_with_lerobot_train(tmp_path):
     write_dataset(tmp_path / "motion", episodes=2)
-    run_cli(["lerobot-train", f"--config_path={CONFIGS[[p.stem for p in CONFIGS].index('codig_motion_metaworld')]}",
-             "--dataset.repo_id=local/motion", f"--dataset.root={tmp_path / 'motion'}", f"--output_dir={tmp_path / 'out'}",
-             "--steps=2", "--batch_size=4", "--save_freq=2", "--policy.dit_hidden_dim=32", "--policy.dit_depth=1",
-             "--policy.dit_num_heads=2"], cwd=tmp_path)
+    run_cli(
+        [
+            "lerobot-train",
+            f"--config_path={CONFIGS[[p.stem for p in CONFIGS].index('codig_motion_metaworld')]}",
+            "--dataset.repo_id=local/motion",
+            f"--dataset.root={tmp_path / 'motion'}",
+            f"--output_dir={tmp_path / 'out'}",
+            "--steps=2",
+            "--batch_size=4",
+            "--save_freq=2",
+            "--policy.dit_hidden_dim=32",
+            "--policy.dit_depth=1",
+            "--policy.dit_num_heads=2",
+        ],
+        cwd=tmp_path,
+    )
     saved = json.loads((tmp_path / "out/checkpoints/last/pretrained_model/config.json").read_text())
     assert saved["type"] == "codig_motion" and saved["horizon"] == 16 and saved["n_action_steps"] == 8

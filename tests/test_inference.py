@@ -34,12 +34,12 @@ def policies(data, tmp_path_factory):
         dataset = load_for_policy(data / dataset_name, config)
         policy, pre, post = build(config, dataset)
         train_steps(policy, pre, dataset, steps=6)
-        found[name] = dict(
-            policy=policy.eval(),
-            preprocessor=pre,
-            dataset=dataset,
-            folder=save_checkpoint(policy, pre, post, out / name),
-        )
+        found[name] = {
+            "policy": policy.eval(),
+            "preprocessor": pre,
+            "dataset": dataset,
+            "folder": save_checkpoint(policy, pre, post, out / name),
+        }
 
     train("codig_motion", CoDiGMotionConfig(**SMALL), "motion")
     train("codig_dit", CoDiGDiTConfig(**SMALL), "visual")

@@ -133,7 +133,7 @@ def test_reset_step_shapes_and_info():
         assert info["n_subtasks_completed"].tolist() == [0, 0]
         assert vec.call("_max_episode_steps") == (3, 3)
         assert "microwave" in vec.call("task_description")[0] and vec.call("task") == ("franka_kitchen",) * 2
-        for step in range(3):
+        for _step in range(3):
             obs, reward, terminated, truncated, info = vec.step(np.zeros((2, ACTION_DIM), dtype=np.float32))
             assert reward.tolist() == [0.0, 0.0] and not terminated.any()
         assert truncated.all()  # episode_length reached

@@ -17,8 +17,6 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
-
-import lerobot_codig  # noqa: E402, F401  (registers the env type)
 from lerobot.configs import FeatureType  # noqa: E402
 from lerobot.envs.configs import EnvConfig  # noqa: E402
 from lerobot.envs.configs import MetaworldEnv as StockMetaworldConfig  # noqa: E402
@@ -26,6 +24,8 @@ from lerobot.envs.factory import make_env, make_env_config  # noqa: E402
 from lerobot.envs.metaworld import TASK_DESCRIPTIONS  # noqa: E402
 from lerobot.envs.metaworld import MetaworldEnv as StockMetaworldEnv  # noqa: E402
 from lerobot.envs.utils import env_to_policy_features, preprocess_observation  # noqa: E402
+
+import lerobot_codig  # noqa: E402, F401  (registers the env type)
 from lerobot_codig.envs.metaworld_fast import (  # noqa: E402
     MetaworldFastConfig,
     MetaworldFastEnv,
@@ -86,7 +86,12 @@ def test_cli_style_parsing_through_draccus():
 
     w = draccus.parse(
         Wrapper,
-        args=["--env.type=metaworld_fast", f"--env.task={TASK}", "--env.image_size=64", "--env.episode_length=20"],
+        args=[
+            "--env.type=metaworld_fast",
+            f"--env.task={TASK}",
+            "--env.image_size=64",
+            "--env.episode_length=20",
+        ],
     )
     assert isinstance(w.env, MetaworldFastConfig)
     assert (w.env.image_size, w.env.episode_length) == (64, 20)

@@ -244,7 +244,7 @@ def test_cli_from_lerobot_hub_cache_offline(video_source, tmp_path):
 def _write_episode_files(folder: Path, rng) -> list[dict]:
     folder.mkdir(parents=True, exist_ok=True)
     eps = []
-    for i, length in enumerate((6, 4, 5)):
+    for _i, length in enumerate((6, 4, 5)):
         eps.append(
             {
                 "state": rng.standard_normal((length, 4)),

@@ -161,7 +161,9 @@ def accelerate_train(args: list[str], cwd: Path, log: Path, timeout: int = 300) 
                 process.wait()
                 if overdue:
                     warnings.warn(
-                        "the gloo processes did not exit after 'End of training' (pytorch/pytorch#56297); stopped them"
+                        "the gloo processes did not exit after 'End of training' (pytorch/pytorch#56297); "
+                        "stopped them",
+                        stacklevel=2,
                     )
                     return None, log.read_text()
                 raise AssertionError(f"accelerate launch timed out:\n{log.read_text()[-6000:]}")

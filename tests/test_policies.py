@@ -19,22 +19,29 @@ from lerobot_codig.policies import CoDiGConfig, CoDiGDiTConfig, CoDiGMotionConfi
 from lerobot_codig.policies.codig_dit.modeling_codig_dit import CoDiGDiTPolicy
 from lerobot_codig.policies.codig_guidance.modeling_codig_guidance import CoDiGPolicy
 from lerobot_codig.policies.codig_motion.modeling_codig_motion import CoDiGMotionPolicy
-from tests.lerobot_helpers import build, load_for_policy, save_checkpoint, train_steps, write_dataset, write_hub_cache
+from tests.lerobot_helpers import (
+    build,
+    load_for_policy,
+    save_checkpoint,
+    train_steps,
+    write_dataset,
+    write_hub_cache,
+)
 
 # A very small network so that each test trains in a second or two on a CPU.
-SMALL = dict(
-    device="cpu",
-    horizon=8,
-    n_action_steps=4,
-    num_inference_steps=8,
-    dit_hidden_dim=32,
-    dit_depth=2,
-    dit_num_heads=2,
-    vision_channels=(8, 16),
-    image_feature_dim=16,
-    image_size=(32, 32),
-    push_to_hub=False,
-)
+SMALL = {
+    "device": "cpu",
+    "horizon": 8,
+    "n_action_steps": 4,
+    "num_inference_steps": 8,
+    "dit_hidden_dim": 32,
+    "dit_depth": 2,
+    "dit_num_heads": 2,
+    "vision_channels": (8, 16),
+    "image_feature_dim": 16,
+    "image_size": (32, 32),
+    "push_to_hub": False,
+}
 
 
 def normalizer_stats(preprocessor) -> dict[str, torch.Tensor]:
@@ -74,7 +81,9 @@ def prior_folder(data, tmp_path_factory) -> Path:
     dataset = load_for_policy(data / "motion", config)
     policy, preprocessor, postprocessor = build(config, dataset)
     train_steps(policy, preprocessor, dataset, steps=5)
-    return save_checkpoint(policy, preprocessor, postprocessor, tmp_path_factory.mktemp("prior") / "pretrained_model")
+    return save_checkpoint(
+        policy, preprocessor, postprocessor, tmp_path_factory.mktemp("prior") / "pretrained_model"
+    )
 
 
 def guidance_config(prior: Path | str, **overrides) -> CoDiGConfig:
@@ -88,9 +97,18 @@ def trained_codig(data, prior_folder, tmp_path_factory):
     policy, preprocessor, postprocessor = build(config, dataset)
     prior_before = {key: value.clone() for key, value in policy.model.prior.state_dict().items()}
     optimizer, losses = train_steps(policy, preprocessor, dataset, steps=8)
-    folder = save_checkpoint(policy, preprocessor, postprocessor, tmp_path_factory.mktemp("codig") / "pretrained_model")
-    return dict(policy=policy, preprocessor=preprocessor, dataset=dataset, optimizer=optimizer,
-                prior_before=prior_before, losses=losses, folder=folder)
+    folder = save_checkpoint(
+        policy, preprocessor, postprocessor, tmp_path_factory.mktemp("codig") / "pretrained_model"
+    )
+    return {
+        "policy": policy,
+        "preprocessor": preprocessor,
+        "dataset": dataset,
+        "optimizer": optimizer,
+        "prior_before": prior_before,
+        "losses": losses,
+        "folder": folder,
+    }
 
 
 # --- discovery ---------------------------------------------------------------------------------
@@ -118,7 +136,9 @@ for name in ("codig_motion", "codig_guidance", "codig_dit"):
     pre, post = make_pre_post_processors(config, dataset_stats={})
     print(name, cls.__name__, pre.steps[-1].__class__.__name__, post.steps[0].__class__.__name__)
 """
-    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, check=True)
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=300, check=True
+    )
     lines = result.stdout.strip().splitlines()
     assert lines == [
         "codig_motion CoDiGMotionPolicy NormalizerProcessorStep UnnormalizerProcessorStep",
@@ -197,9 +217,7 @@ def test_fresh_codig_samples_exactly_like_its_prior(data, prior_folder):
     prior = CoDiGMotionPolicy.from_pretrained(prior_folder)
     batch = sample_batch(dataset, preprocessor)
     codig.reset(), prior.reset()
-    torch.testing.assert_close(
-        chunk(codig, batch), chunk(prior, batch)
-    )
+    torch.testing.assert_close(chunk(codig, batch), chunk(prior, batch))
 
 
 def test_codig_checkpoint_is_self_contained(trained_codig, prior_folder, tmp_path):
@@ -242,14 +260,18 @@ def test_save_load_round_trip(data, policy_type, tmp_path):
     loaded_pre, _ = make_pre_post_processors(loaded.config, pretrained_path=str(tmp_path / "ckpt"))
     batch = sample_batch(dataset, loaded_pre)
     policy.eval().reset(), loaded.reset()
-    torch.testing.assert_close(
-        chunk(policy, batch), chunk(loaded, batch)
-    )
+    torch.testing.assert_close(chunk(policy, batch), chunk(loaded, batch))
 
 
 def test_select_action_runs_chunks_through_the_action_queue(trained_codig):
-    policy, dataset, preprocessor = trained_codig["policy"].eval(), trained_codig["dataset"], trained_codig["preprocessor"]
-    frame = preprocessor({key: value.unsqueeze(0) if torch.is_tensor(value) else [value] for key, value in dataset[0].items()})
+    policy, dataset, preprocessor = (
+        trained_codig["policy"].eval(),
+        trained_codig["dataset"],
+        trained_codig["preprocessor"],
+    )
+    frame = preprocessor(
+        {key: value.unsqueeze(0) if torch.is_tensor(value) else [value] for key, value in dataset[0].items()}
+    )
     observation = {key: frame[key][:, -1] for key in ("observation.state", "observation.image")}
     policy.reset()
     calls = []
@@ -288,9 +310,7 @@ def test_dit_initialised_from_a_motion_model_predicts_like_it(data, prior_folder
     motion = CoDiGMotionPolicy.from_pretrained(prior_folder)
     batch = sample_batch(dataset, preprocessor)
     dit.eval().reset(), motion.reset()
-    torch.testing.assert_close(
-        chunk(dit, batch), chunk(motion, batch)
-    )
+    torch.testing.assert_close(chunk(dit, batch), chunk(motion, batch))
 
 
 # --- errors that must stop training before it starts -----------------------------------------
@@ -304,7 +324,11 @@ def test_dit_initialised_from_a_motion_model_predicts_like_it(data, prior_folder
         ("visual", {"horizon": 12}, r"horizon: prior 8 vs guidance 12 \(set --policy.horizon=8\)"),
         ("visual", {"n_obs_steps": 1, "n_action_steps": 4}, r"n_obs_steps: prior 2 vs guidance 1"),
         ("visual", {"num_train_timesteps": 50}, r"num_train_timesteps: prior 100 vs guidance 50"),
-        ("visual", {"beta_schedule": "linear"}, r"beta_schedule: prior 'squaredcos_cap_v2' vs guidance 'linear'"),
+        (
+            "visual",
+            {"beta_schedule": "linear"},
+            r"beta_schedule: prior 'squaredcos_cap_v2' vs guidance 'linear'",
+        ),
     ],
 )
 def test_prior_mismatch_fails_before_training(data, prior_folder, dataset_name, overrides, message):
@@ -342,7 +366,9 @@ def test_prior_of_the_wrong_type_is_rejected(data, tmp_path):
     save_checkpoint(dit, preprocessor, postprocessor, tmp_path / "dit")
     with pytest.raises(ValueError, match=r"is a 'codig_dit' checkpoint; a CoDiG prior must be one of"):
         build(guidance_config(tmp_path / "dit"), dataset)
-    with pytest.raises(ValueError, match=r"init_from=.* is a 'codig_dit' checkpoint; init_from needs a codig_motion"):
+    with pytest.raises(
+        ValueError, match=r"init_from=.* is a 'codig_dit' checkpoint; init_from needs a codig_motion"
+    ):
         build(CoDiGDiTConfig(**SMALL, init_from=str(tmp_path / "dit")), dataset)
 
 
@@ -396,5 +422,7 @@ def test_prior_and_codig_policy_load_by_repo_id_offline(data, prior_folder, trai
 def test_repo_id_missing_from_the_offline_cache_says_how_to_fix_it(data, hub_cache):
     config = guidance_config("someone/not-downloaded")
     dataset = load_for_policy(data / "visual", config)
-    with pytest.raises(FileNotFoundError, match=r"not in the local Hugging Face cache.*hf download someone/not-downloaded"):
+    with pytest.raises(
+        FileNotFoundError, match=r"not in the local Hugging Face cache.*hf download someone/not-downloaded"
+    ):
         build(config, dataset)

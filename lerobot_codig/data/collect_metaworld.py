@@ -105,7 +105,9 @@ __all__ = [
 ]
 
 
-def lerobot_eval_seeds(start_seed: int = EVAL_SEED_START, n_episodes: int = 1, batch_size: int = 1) -> list[int]:
+def lerobot_eval_seeds(
+    start_seed: int = EVAL_SEED_START, n_episodes: int = 1, batch_size: int = 1
+) -> list[int]:
     """The seeds ``lerobot-eval --seed=start_seed --eval.n_episodes=n --eval.batch_size=b`` resets with.
 
     LeRobot runs ``ceil(n / b)`` batches and seeds batch ``k`` with ``range(start + k*b, start + (k+1)*b)``.
@@ -118,7 +120,7 @@ def lerobot_eval_seeds(start_seed: int = EVAL_SEED_START, n_episodes: int = 1, b
 
 def assert_disjoint_seeds(demo_seeds: Iterable[int], eval_seeds: Iterable[int]) -> None:
     """Raise ``ValueError`` if any demonstration seed is also an evaluation seed."""
-    overlap = sorted(set(int(s) for s in demo_seeds) & set(int(s) for s in eval_seeds))
+    overlap = sorted({int(s) for s in demo_seeds} & {int(s) for s in eval_seeds})
     if overlap:
         shown = ", ".join(map(str, overlap[:10])) + (" ..." if len(overlap) > 10 else "")
         raise ValueError(
@@ -232,8 +234,9 @@ def dataset_features(mode: str, image_size: int | None = None, use_videos: bool 
 # ---- env construction --------------------------------------------------------------------------
 
 
-def _make_env(task: str, mode: str, env_backend: str, image_size: int | None, render_quality: str | None,
-              max_steps: int):
+def _make_env(
+    task: str, mode: str, env_backend: str, image_size: int | None, render_quality: str | None, max_steps: int
+):
     if mode == "motion":
         return MetaworldFastEnv(task, obs_type="agent_pos", episode_length=max_steps)
     if env_backend == "stock":
@@ -529,11 +532,21 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", default="box-close-v3")
     p.add_argument("--mode", choices=["visual", "motion", "both"], default="visual")
     p.add_argument("--episodes", type=int, default=10, help="episodes to save")
-    p.add_argument("--seed-start", type=int, default=None,
-                   help=f"first seed (default {VISUAL_DEMO_SEED_START} visual, {MOTION_DEMO_SEED_START} motion)")
-    p.add_argument("--image-size", type=int, default=None, help=f"default {DEFAULT_IMAGE_SIZE} (fast), 480 (stock)")
-    p.add_argument("--render-quality", choices=list(RENDER_QUALITIES), default=None,
-                   help="default fast (fast backend), default (stock)")
+    p.add_argument(
+        "--seed-start",
+        type=int,
+        default=None,
+        help=f"first seed (default {VISUAL_DEMO_SEED_START} visual, {MOTION_DEMO_SEED_START} motion)",
+    )
+    p.add_argument(
+        "--image-size", type=int, default=None, help=f"default {DEFAULT_IMAGE_SIZE} (fast), 480 (stock)"
+    )
+    p.add_argument(
+        "--render-quality",
+        choices=list(RENDER_QUALITIES),
+        default=None,
+        help="default fast (fast backend), default (stock)",
+    )
     p.add_argument("--env-backend", choices=list(ENV_BACKENDS), default="fast")
     p.add_argument("--only-successful", action="store_true", help="retry next seeds until N successes")
     p.add_argument("--max-attempts", type=int, default=None, help="seed cap with --only-successful (3N+10)")
@@ -542,9 +555,15 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-video", action="store_true", help="store images as PNG instead of MP4")
     p.add_argument("--motion-root", default=None, help="--mode both: motion dataset folder (<root>_motion)")
     p.add_argument("--motion-repo-id", default=None, help="--mode both: motion repo id (<repo-id>_motion)")
-    p.add_argument("--motion-episodes", type=int, default=None, help="--mode both: motion episodes (--episodes)")
-    p.add_argument("--motion-seed-start", type=int, default=None,
-                   help=f"--mode both: first motion seed ({MOTION_DEMO_SEED_START})")
+    p.add_argument(
+        "--motion-episodes", type=int, default=None, help="--mode both: motion episodes (--episodes)"
+    )
+    p.add_argument(
+        "--motion-seed-start",
+        type=int,
+        default=None,
+        help=f"--mode both: first motion seed ({MOTION_DEMO_SEED_START})",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -561,23 +580,27 @@ def _print_summary(s: dict[str, Any]) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)
-    common = dict(
-        task=args.task,
-        image_size=args.image_size,
-        render_quality=args.render_quality,
-        env_backend=args.env_backend,
-        only_successful=args.only_successful,
-        max_attempts=args.max_attempts,
-        max_steps=args.max_steps,
-        overwrite=args.overwrite,
-        use_videos=not args.no_video,
-        progress=not args.quiet,
-    )
+    common = {
+        "task": args.task,
+        "image_size": args.image_size,
+        "render_quality": args.render_quality,
+        "env_backend": args.env_backend,
+        "only_successful": args.only_successful,
+        "max_attempts": args.max_attempts,
+        "max_steps": args.max_steps,
+        "overwrite": args.overwrite,
+        "use_videos": not args.no_video,
+        "progress": not args.quiet,
+    }
     try:
         if args.mode in MODES:
             summary = collect_metaworld(
-                root=args.root, repo_id=args.repo_id, episodes=args.episodes, mode=args.mode,
-                seed_start=args.seed_start, **common,
+                root=args.root,
+                repo_id=args.repo_id,
+                episodes=args.episodes,
+                mode=args.mode,
+                seed_start=args.seed_start,
+                **common,
             )
             _print_summary(summary)
             return 0
@@ -589,16 +612,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         _check_root(Path(motion_root).expanduser().absolute(), args.overwrite)
         validate_demo_seeds(
             MOTION_DEMO_SEED_START if args.motion_seed_start is None else args.motion_seed_start,
-            motion_episodes, field_name="motion_seed_start",
+            motion_episodes,
+            field_name="motion_seed_start",
         )
         visual = collect_metaworld(
-            root=args.root, repo_id=args.repo_id, episodes=args.episodes, mode="visual",
-            seed_start=args.seed_start, **common,
+            root=args.root,
+            repo_id=args.repo_id,
+            episodes=args.episodes,
+            mode="visual",
+            seed_start=args.seed_start,
+            **common,
         )
         _print_summary(visual)
         motion = collect_metaworld(
-            root=motion_root, repo_id=motion_repo_id, episodes=motion_episodes, mode="motion",
-            seed_start=args.motion_seed_start, **common,
+            root=motion_root,
+            repo_id=motion_repo_id,
+            episodes=motion_episodes,
+            mode="motion",
+            seed_start=args.motion_seed_start,
+            **common,
         )
         _print_summary(motion)
         c = compare_costs(visual, motion)

@@ -15,7 +15,9 @@ class ConvImageEncoder(nn.Module):
     each further stage is a stride-2 3x3 convolution.
     """
 
-    def __init__(self, channels: tuple[int, ...], feature_dim: int, patch_size: int = 4, in_channels: int = 3):
+    def __init__(
+        self, channels: tuple[int, ...], feature_dim: int, patch_size: int = 4, in_channels: int = 3
+    ):
         super().__init__()
         layers: list[nn.Module] = []
         previous = in_channels

@@ -38,11 +38,15 @@ class CoDiGDiTPolicy(CoDiGPolicyBase):
 
     def _initialize_from_motion_model(self, model: ConditionalDenoiser) -> None:
         """DiT x2 Pt.: start from a motion model, with the extra inputs' columns at zero."""
-        checkpoint = resolve_checkpoint(self.config.init_from, self.config.init_from_revision, field_name="init_from")
+        checkpoint = resolve_checkpoint(
+            self.config.init_from, self.config.init_from_revision, field_name="init_from"
+        )
         motion_config = load_checkpoint_config(checkpoint, field_name="init_from")
         where = f"init_from={checkpoint.source!r}"
         if motion_config.type != "codig_motion":
-            raise ValueError(f"{where} is a '{motion_config.type}' checkpoint; init_from needs a codig_motion one.")
+            raise ValueError(
+                f"{where} is a '{motion_config.type}' checkpoint; init_from needs a codig_motion one."
+            )
         for field_name in ("horizon", "n_obs_steps", *DIFFUSION_PROCESS_FIELDS):
             if getattr(motion_config, field_name) != getattr(self.config, field_name):
                 raise ValueError(
@@ -53,11 +57,15 @@ class CoDiGDiTPolicy(CoDiGPolicyBase):
         own_weights = model.state_dict()
         for name, value in motion_weights.items():
             if name not in own_weights:
-                raise ValueError(f"{where}: weight '{name}' has no counterpart in this DiT (different architecture?).")
+                raise ValueError(
+                    f"{where}: weight '{name}' has no counterpart in this DiT (different architecture?)."
+                )
             target = own_weights[name]
             if name == OBSERVATION_INPUT_WEIGHT:
                 if value.shape[0] != target.shape[0] or value.shape[1] > target.shape[1]:
-                    raise ValueError(f"{where}: '{name}' has shape {tuple(value.shape)}, this DiT {tuple(target.shape)}.")
+                    raise ValueError(
+                        f"{where}: '{name}' has shape {tuple(value.shape)}, this DiT {tuple(target.shape)}."
+                    )
                 widened = torch.zeros_like(target)
                 widened[:, : value.shape[1]] = value
                 value = widened

@@ -19,10 +19,15 @@ from lerobot_codig.policies.common.checkpoints import load_checkpoint_statistics
 def make_codig_dit_pre_post_processors(
     config: CoDiGDiTConfig,
     dataset_stats: dict[str, dict[str, torch.Tensor]] | None = None,
-) -> tuple[PolicyProcessorPipeline[dict[str, Any], dict[str, Any]], PolicyProcessorPipeline[PolicyAction, PolicyAction]]:
+) -> tuple[
+    PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
+    PolicyProcessorPipeline[PolicyAction, PolicyAction],
+]:
     statistics = dict(dataset_stats or {})
     if config.init_from:
         checkpoint = resolve_checkpoint(config.init_from, config.init_from_revision, field_name="init_from")
         motion_statistics = load_checkpoint_statistics(checkpoint, field_name="init_from")
-        statistics.update({key: motion_statistics[key] for key in (OBS_STATE, ACTION) if key in motion_statistics})
+        statistics.update(
+            {key: motion_statistics[key] for key in (OBS_STATE, ACTION) if key in motion_statistics}
+        )
     return make_default_pre_post_processors(config, statistics)

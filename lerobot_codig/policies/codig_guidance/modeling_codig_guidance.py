@@ -61,10 +61,14 @@ def check_prior_compatible(config: CoDiGConfig, prior: PreTrainedConfig, source:
     for field_name in ("horizon", "n_obs_steps", *DIFFUSION_PROCESS_FIELDS):
         prior_value, value = getattr(prior, field_name), getattr(config, field_name)
         if prior_value != value:
-            mismatches.append(f"{field_name}: prior {prior_value!r} vs guidance {value!r} (set --policy.{field_name}={prior_value!r})")
+            mismatches.append(
+                f"{field_name}: prior {prior_value!r} vs guidance {value!r} (set --policy.{field_name}={prior_value!r})"
+            )
     for key, feature in prior.input_features.items():
         if key not in config.input_features:
-            mismatches.append(f"input '{key}': the prior needs it but the dataset has {sorted(config.input_features)}")
+            mismatches.append(
+                f"input '{key}': the prior needs it but the dataset has {sorted(config.input_features)}"
+            )
         elif feature.type is not FeatureType.VISUAL and feature.shape != config.input_features[key].shape:
             mismatches.append(
                 f"input '{key}' shape: prior {tuple(feature.shape)} vs dataset {tuple(config.input_features[key].shape)}"

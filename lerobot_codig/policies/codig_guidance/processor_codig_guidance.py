@@ -15,7 +15,11 @@ import torch
 from lerobot.processor import PolicyAction, PolicyProcessorPipeline, make_default_pre_post_processors
 
 from lerobot_codig.policies.codig_guidance.configuration_codig_guidance import CoDiGConfig
-from lerobot_codig.policies.common.checkpoints import decode_config, load_checkpoint_statistics, resolve_checkpoint
+from lerobot_codig.policies.common.checkpoints import (
+    decode_config,
+    load_checkpoint_statistics,
+    resolve_checkpoint,
+)
 
 
 def load_prior_statistics(config: CoDiGConfig) -> dict[str, dict[str, torch.Tensor]]:
@@ -34,7 +38,10 @@ def load_prior_statistics(config: CoDiGConfig) -> dict[str, dict[str, torch.Tens
 def make_codig_guidance_pre_post_processors(
     config: CoDiGConfig,
     dataset_stats: dict[str, dict[str, torch.Tensor]] | None = None,
-) -> tuple[PolicyProcessorPipeline[dict[str, Any], dict[str, Any]], PolicyProcessorPipeline[PolicyAction, PolicyAction]]:
+) -> tuple[
+    PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
+    PolicyProcessorPipeline[PolicyAction, PolicyAction],
+]:
     statistics = dict(dataset_stats or {})
     if config.motion_prior_path:
         statistics.update(load_prior_statistics(config))

@@ -14,5 +14,8 @@ from lerobot_codig.policies.codig_motion.configuration_codig_motion import CoDiG
 def make_codig_motion_pre_post_processors(
     config: CoDiGMotionConfig,
     dataset_stats: dict[str, dict[str, torch.Tensor]] | None = None,
-) -> tuple[PolicyProcessorPipeline[dict[str, Any], dict[str, Any]], PolicyProcessorPipeline[PolicyAction, PolicyAction]]:
+) -> tuple[
+    PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
+    PolicyProcessorPipeline[PolicyAction, PolicyAction],
+]:
     return make_default_pre_post_processors(config, dataset_stats)

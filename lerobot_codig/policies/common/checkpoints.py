@@ -85,7 +85,9 @@ def _looks_like_local_path(source: str) -> bool:
     return source.startswith((".", "/", "~")) or source.count("/") != 1 or Path(source).exists()
 
 
-def resolve_checkpoint(source: str | Path, revision: str | None = None, field_name: str = "path") -> ResolvedCheckpoint:
+def resolve_checkpoint(
+    source: str | Path, revision: str | None = None, field_name: str = "path"
+) -> ResolvedCheckpoint:
     """Find ``config.json`` and ``model.safetensors`` of a policy checkpoint.
 
     A local folder is used as is; anything else is a Hub repo id resolved by ``hf_hub_download``,
@@ -149,7 +151,9 @@ def unreadable_weights_message(
     )
 
 
-def load_checkpoint_weights(checkpoint: ResolvedCheckpoint, field_name: str = "path") -> dict[str, torch.Tensor]:
+def load_checkpoint_weights(
+    checkpoint: ResolvedCheckpoint, field_name: str = "path"
+) -> dict[str, torch.Tensor]:
     weights_file = checkpoint.folder / SAFETENSORS_SINGLE_FILE
     try:
         return load_file(str(weights_file))
@@ -199,7 +203,9 @@ def load_checkpoint_statistics(
             f"{field_name}={checkpoint.source!r}: {preprocessor_file} is missing, so the checkpoint's "
             "normalization statistics are unknown. Use a checkpoint folder written by lerobot-train."
         )
-    preprocessor = PolicyProcessorPipeline.from_pretrained(checkpoint.folder, config_filename=preprocessor_file.name)
+    preprocessor = PolicyProcessorPipeline.from_pretrained(
+        checkpoint.folder, config_filename=preprocessor_file.name
+    )
     normalizers = [step for step in preprocessor.steps if isinstance(step, NormalizerProcessorStep)]
     if not normalizers:
         raise ValueError(f"{field_name}={checkpoint.source!r}: {preprocessor_file} has no normalizer step.")

@@ -14,7 +14,13 @@ NOISE_SCHEDULER_TYPES = ("DDPM", "DDIM")
 
 # Settings that define the forward diffusion process: a guidance model and its prior must agree on
 # all of them, or eps_theta and eps_phi would not be predicting the same noise (Eq. 14).
-DIFFUSION_PROCESS_FIELDS = ("num_train_timesteps", "beta_schedule", "beta_start", "beta_end", "prediction_type")
+DIFFUSION_PROCESS_FIELDS = (
+    "num_train_timesteps",
+    "beta_schedule",
+    "beta_start",
+    "beta_end",
+    "prediction_type",
+)
 
 
 @dataclass
@@ -85,7 +91,9 @@ class CoDiGBaseConfig(PreTrainedConfig):
     def __post_init__(self):
         super().__post_init__()
         if self.dit_preset not in DIT_PRESETS:
-            raise ValueError(f"dit_preset={self.dit_preset!r} is unknown; choose one of {sorted(DIT_PRESETS)}.")
+            raise ValueError(
+                f"dit_preset={self.dit_preset!r} is unknown; choose one of {sorted(DIT_PRESETS)}."
+            )
         if self.noise_scheduler_type not in NOISE_SCHEDULER_TYPES:
             raise ValueError(
                 f"noise_scheduler_type={self.noise_scheduler_type!r} is not supported; "
@@ -102,7 +110,9 @@ class CoDiGBaseConfig(PreTrainedConfig):
                 f"{self.horizon - self.n_obs_steps + 1} (horizon={self.horizon}, n_obs_steps={self.n_obs_steps})."
             )
         if len(self.image_size) != 2 or min(self.image_size) <= 0:
-            raise ValueError(f"image_size must be two positive integers (height, width), got {self.image_size}.")
+            raise ValueError(
+                f"image_size must be two positive integers (height, width), got {self.image_size}."
+            )
 
     @property
     def dit_size(self) -> DiTSize:

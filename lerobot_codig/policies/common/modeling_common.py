@@ -22,7 +22,12 @@ from safetensors import SafetensorError
 from safetensors.torch import load_model as load_model_as_safetensor
 from torch import Tensor, nn
 
-from lerobot_codig.composition import composition_terms, denoising_loss, require_epsilon_prediction, sample_actions
+from lerobot_codig.composition import (
+    composition_terms,
+    denoising_loss,
+    require_epsilon_prediction,
+    sample_actions,
+)
 from lerobot_codig.networks.denoiser import ConditionalDenoiser
 from lerobot_codig.networks.dit import ActionDiT
 from lerobot_codig.networks.observation_encoder import ObservationEncoder
@@ -188,7 +193,9 @@ class CoDiGPolicyBase(PreTrainedPolicy):
         By default the plain denoising loss: Eq. 7 over all inputs (``codig_dit``), which is Eq. 15
         when the inputs are proprioception only (``codig_motion``). ``codig_guidance`` overrides it.
         """
-        return denoising_loss(self.model, self.noise_scheduler, actions, observations, action_is_pad, generator)
+        return denoising_loss(
+            self.model, self.noise_scheduler, actions, observations, action_is_pad, generator
+        )
 
     # --- LeRobot policy interface -----------------------------------------------------------
     @property
@@ -282,7 +289,9 @@ class CoDiGPolicyBase(PreTrainedPolicy):
     @torch.inference_mode()
     def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
         """One action per call; a new chunk is sampled when the previous one is used up."""
-        self._queues = populate_queues(self._queues, {key: batch[key] for key in self.observation_keys if key in batch})
+        self._queues = populate_queues(
+            self._queues, {key: batch[key] for key in self.observation_keys if key in batch}
+        )
         missing = [key for key in self.observation_keys if len(self._queues[key]) == 0]
         if missing:
             raise KeyError(
@@ -332,7 +341,10 @@ class CoDiGPolicyBase(PreTrainedPolicy):
             )
         else:
             where = f"the loss of an evaluation batch is {loss.item()} (after training step {step})."
-        lines = [f"{self.config.type}: {where}", "Batch statistics (after normalization, as the policy saw them):"]
+        lines = [
+            f"{self.config.type}: {where}",
+            "Batch statistics (after normalization, as the policy saw them):",
+        ]
         for key, value in batch.items():
             if not torch.is_tensor(value):
                 continue
@@ -351,7 +363,7 @@ class CoDiGPolicyBase(PreTrainedPolicy):
                 f"  {key}: shape {tuple(value.shape)} {stats} "
                 f"nan {int(torch.isnan(value).sum())} inf {int(torch.isinf(value).sum())}"
             )
-        bad = non_finite_tensors({name: p for name, p in self.named_parameters()})
+        bad = non_finite_tensors(dict(self.named_parameters()))
         if bad:
             lines.append(
                 f"Parameters: {len(bad)} tensor(s) are already non-finite ({bad[:3]}...): an earlier update "
@@ -418,9 +430,9 @@ def check_features_match(
         if key not in provided:
             hint = (
                 "Use an env configuration that renders this camera (e.g. an obs_type with pixels), or map "
-                f"one of its cameras to it with --rename_map='{{\"<env key>\": \"{key}\"}}'."
+                f'one of its cameras to it with --rename_map=\'{{"<env key>": "{key}"}}\'.'
                 if feature.type is FeatureType.VISUAL
-                else f"Provide it, or map a key to it with --rename_map='{{\"<key>\": \"{key}\"}}'."
+                else f'Provide it, or map a key to it with --rename_map=\'{{"<key>": "{key}"}}\'.'
             )
             problems.append(
                 f"'{key}' ({_describe(feature)}) is missing: the policy was trained on it, and the {where} "
@@ -446,6 +458,5 @@ def check_features_match(
     if problems:
         raise FeatureMismatchError(
             f"{policy_type} checkpoint {source!r} does not fit the {where} "
-            "(checked before any rollout):\n  - "
-            + "\n  - ".join(problems)
+            "(checked before any rollout):\n  - " + "\n  - ".join(problems)
         )
