@@ -240,13 +240,33 @@ class CellRunner:
             )
         return final
 
+    def schedule_options(self) -> list[str]:
+        # Every row, LeRobot's diffusion included, gets the same learning-rate schedule: the cosine
+        # preset warmed up over a tenth of the steps. The presets' default warmup (500) would be a
+        # third of the CPU scale's 1500 steps.
+        return [f"--policy.scheduler_warmup_steps={min(500, self.scale.steps // 10)}"]
+
     def codig_options(self) -> list[str]:
         size = self.scale.image_size
         return [
             f"--policy.dit_preset={self.scale.preset}",
             f"--policy.image_size=[{size},{size}]",
-            f"--policy.scheduler_warmup_steps={min(500, self.scale.steps // 10)}",
+            *self.schedule_options(),
         ]
+
+    def row_options(self, row: Row) -> list[str]:
+        """A trained row's `lerobot-train` options, except the paths to its motion prior."""
+        if row.policy_type == "diffusion":
+            # Offline (no pretrained ResNet download); the chunking of the codig_* defaults.
+            return [
+                "--policy.pretrained_backbone_weights=null",
+                "--policy.use_group_norm=true",
+                "--policy.horizon=16",
+                "--policy.n_action_steps=8",
+                *self.schedule_options(),
+                *self.scale.diffusion_overrides,
+            ]
+        return self.codig_options() + (list(self.scale.dit_x2_overrides) if row.size == "x2" else [])
 
     def prior(self, task: str, motions: int, seed: int, size: str) -> Path:
         dataset = self.dataset(task, "motion", motions)
@@ -295,19 +315,7 @@ class CellRunner:
             checkpoint = self.prior(task, row.motion_demos, seed, row.size)
         else:
             visual = self.dataset(task, "visual", row.visual_demos)
-            extra = (
-                self.codig_options()
-                if row.policy_type != "diffusion"
-                else [
-                    "--policy.pretrained_backbone_weights=null",
-                    "--policy.use_group_norm=true",
-                    "--policy.horizon=16",
-                    "--policy.n_action_steps=8",
-                    *self.scale.diffusion_overrides,
-                ]
-            )
-            if row.size == "x2":
-                extra += list(self.scale.dit_x2_overrides)
+            extra = self.row_options(row)
             if row.policy_type == "codig_guidance":
                 extra.append(
                     f"--policy.motion_prior_path={self.prior(task, row.motion_demos, seed, row.size)}"

@@ -165,3 +165,19 @@ def test_report_with_three_training_seeds_shows_spread_and_per_seed_ordering(tmp
         in text
     )
     assert (results / "table1.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("scale", ["cpu", "gpu"])
+def test_every_trained_row_shares_the_schedule_and_chunking(tmp_path, scale):
+    """The rows differ only in what the paper varies: LeRobot's diffusion gets the same warmup as the
+    codig_* rows (its preset's 500 steps would be a third of the CPU run) and the same chunking."""
+    runner = bench.CellRunner(work=tmp_path, results=tmp_path, scale=bench.SCALES[scale])
+    steps = bench.SCALES[scale].steps
+    codig_defaults = PreTrainedConfig.get_choice_class("codig_dit")()
+    for name, row in bench.ROWS.items():
+        options = dict(option.split("=", 1) for option in runner.row_options(row))
+        assert options["--policy.scheduler_warmup_steps"] == str(min(500, steps // 10)), name
+        if row.policy_type == "diffusion":
+            assert options["--policy.horizon"] == str(codig_defaults.horizon)
+            assert options["--policy.n_action_steps"] == str(codig_defaults.n_action_steps)
+            assert options["--policy.pretrained_backbone_weights"] == "null"  # offline
