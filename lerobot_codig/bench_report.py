@@ -285,7 +285,9 @@ def write_report(results: Path, output: Path) -> int:
         *table(cells, TABLE1_ROWS, labels1, PAPER_TABLE1),
         "",
         "DiT x2 has about as many parameters as CoDiG's prior + guidance (2.7M). LeRobot's `diffusion` "
-        f"keeps its ResNet-18 trunk (11M), the smallest LeRobot allows.{diffusion_cost_sentence(results)} "
+        f"keeps its ResNet-18 trunk (11M), the smallest LeRobot allows, and, like every row, warms its "
+        "learning rate up over a tenth of the training steps (the presets' 500 would be a third of the "
+        f"CPU run).{diffusion_cost_sentence(results)} "
         "Note that the paper's Table 1 CoDiG column "
         'equals its Table 2 "10(10)" column, i.e. its Table 1 CoDiG prior seems to be trained on the 10 demos\' '
         "motions only; here, as specified, Table 1's CoDiG uses the 50-motion prior (the 10(10) variant is in Table 2).",
