@@ -23,6 +23,7 @@ import contextlib
 import json
 import os
 import platform
+import re
 import shutil
 import subprocess
 import sys
@@ -228,7 +229,7 @@ class CellRunner:
                     f"--steps={steps}",
                     f"--batch_size={self.scale.batch_size}",
                     f"--save_freq={steps}",
-                    f"--log_freq={max(steps // 20, 1)}",
+                    f"--log_freq={log_every(steps)}",
                     "--num_workers=0",
                     f"--seed={seed}",
                     f"--policy.device={self.device}",
@@ -316,12 +317,9 @@ class CellRunner:
         else:
             visual = self.dataset(task, "visual", row.visual_demos)
             extra = self.row_options(row)
-            if row.policy_type == "codig_guidance":
-                extra.append(
-                    f"--policy.motion_prior_path={self.prior(task, row.motion_demos, seed, row.size)}"
-                )
-            if row.pretrain:
-                extra.append(f"--policy.init_from={self.prior(task, row.motion_demos, seed, row.size)}")
+            if row.policy_type == "codig_guidance" or row.pretrain:
+                option = "motion_prior_path" if row.policy_type == "codig_guidance" else "init_from"
+                extra.append(f"--policy.{option}={self.prior(task, row.motion_demos, seed, row.size)}")
             checkpoint = self.train(row.policy_type, visual, run_dir / "train", seed, self.scale.steps, extra)
         trained = time.time()
 
@@ -349,6 +347,7 @@ class CellRunner:
             "per_episode_success": info["per_task"][0]["metrics"]["successes"]
             if info.get("per_task")
             else None,
+            "training_losses": training_losses(self.work, task, seed, row_name, self.scale),
             "train_wall_s": round(trained - started, 1),
             "eval_wall_s": round(time.time() - trained, 1),
             "policy_config": {
@@ -366,6 +365,65 @@ class CellRunner:
             "machine": machine(),
             "commands": self.commands,
         }
+
+
+def log_every(steps: int) -> int:
+    """`lerobot-train --log_freq`: twenty loss values per run."""
+    return max(steps // 20, 1)
+
+
+def logged_losses(checkpoint: Path) -> list[float]:
+    """The training losses `lerobot-train` logged for ``checkpoint``, in step order (one every
+    `log_every(steps)` steps), read from the log that `CellRunner.train` wrote next to its run."""
+    output = checkpoint.parents[2]  # <output>/checkpoints/last/pretrained_model
+    log = output.parent / f"{output.name}.log"
+    if not log.exists():
+        return []
+    return [float(loss) for loss in re.findall(r"\bstep:\S+\s.*?\bloss:([-+0-9.eE]+)", log.read_text())]
+
+
+def training_losses(work: Path, task: str, seed: int, row_name: str, scale: Scale) -> dict:
+    """Is a row still learning when its schedule ends? The losses logged for the network a cell
+    trained (``trained``; for MM, its prior) and for the motion prior it composes with or starts
+    from (``prior``)."""
+    row = ROWS[row_name]
+    last = Path("checkpoints") / "last" / "pretrained_model"
+    prior = {
+        "steps": scale.motion_steps,
+        "log_every_steps": log_every(scale.motion_steps),
+        "losses": logged_losses(prior_dir(work, task, seed, row.motion_demos, row.size) / last),
+    }
+    if row.policy_type == "codig_motion":
+        return {"trained": prior}
+    trained = {
+        "steps": scale.steps,
+        "log_every_steps": log_every(scale.steps),
+        "losses": logged_losses(cell_run_dir(work, task, seed, row_name) / "train" / last),
+    }
+    return {
+        "trained": trained,
+        **({"prior": prior} if row.policy_type == "codig_guidance" or row.pretrain else {}),
+    }
+
+
+def add_training_losses(args: argparse.Namespace) -> int:
+    """Give cell files written before cells recorded their losses the losses from the training
+    logs that are still in ``--work``; says where each one came from."""
+    added = 0
+    for path in sorted((args.results / "cells").glob("*.json")):
+        cell = json.loads(path.read_text())
+        if "training_losses" in cell:
+            continue
+        losses = training_losses(args.work, cell["task"], cell["train_seed"], cell["row"], SCALES[args.scale])
+        if not all(len(e["losses"]) == e["steps"] // e["log_every_steps"] for e in losses.values()):
+            print(f"{path.name}: no complete training log under {args.work}; left as it is")
+            continue
+        cell["training_losses"] = losses
+        cell["training_losses_added_by"] = {"command": args.command_line, "git_commit": git_commit()}
+        write_json_atomically(path, cell)
+        added += 1
+    print(f"added training losses to {added} cell file(s)")
+    return 0
 
 
 def write_json_atomically(target: Path, data: dict) -> None:
@@ -600,6 +658,12 @@ def main(argv: list[str] | None = None) -> int:
     fit.add_argument("--scale", choices=sorted(SCALES), default="cpu")
     fit.add_argument("--work", type=Path, default=Path("outputs/bench"))
     fit.add_argument("--results", type=Path, default=Path("results/metaworld"))
+    losses = commands.add_parser(
+        "losses", help="add the logged training losses to cell files written before cells recorded them"
+    )
+    losses.add_argument("--scale", choices=sorted(SCALES), default="cpu")
+    losses.add_argument("--work", type=Path, default=Path("outputs/bench"))
+    losses.add_argument("--results", type=Path, default=Path("results/metaworld"))
     study = commands.add_parser(
         "guidance-scale", help="success of a trained CoDiG cell against w (Eq. 14), on validation seeds"
     )
@@ -631,6 +695,8 @@ def main(argv: list[str] | None = None) -> int:
         return open_loop_fit(args)
     if args.command == "guidance-scale":
         return guidance_scale_study(args)
+    if args.command == "losses":
+        return add_training_losses(args)
     from lerobot_codig.bench_report import write_report
 
     return write_report(args.results, args.output)

@@ -32,6 +32,26 @@ def test_one_cell_then_resume_then_report(tmp_path, capsys):
     assert cell["eval_seeds"] == [1000, 1001]  # held out: demonstrations use seeds 0..999
     assert any(command.split()[0].endswith("lerobot-eval") for command in cell["commands"])
     assert len(cell["git_commit"]) >= 7 and cell["machine"]["cores"] >= 1
+    trained = cell["training_losses"]["trained"]  # smoke: 4 steps, a loss logged every step
+    assert trained["steps"] == 4 and trained["log_every_steps"] == 1 and len(trained["losses"]) == 4
+    assert all(loss > 0 for loss in trained["losses"]) and "prior" not in cell["training_losses"]
+
+    # A cell file from before cells recorded their losses gets them back from the training log.
+    cell_path = tmp_path / "results/cells/box-close-v3__mm__seed1.json"
+    recorded = cell.pop("training_losses")
+    cell_path.write_text(json.dumps(cell))
+    losses_command = [
+        "losses",
+        "--scale=smoke",
+        f"--work={tmp_path / 'work'}",
+        f"--results={tmp_path / 'results'}",
+    ]
+    assert bench.main(losses_command) == 0
+    backfilled = json.loads(cell_path.read_text())
+    assert backfilled["training_losses"] == recorded
+    assert backfilled["training_losses_added_by"]["command"].startswith(
+        "python -m lerobot_codig.bench losses"
+    )
 
     capsys.readouterr()
     assert bench.main(arguments) == 0
@@ -181,3 +201,19 @@ def test_every_trained_row_shares_the_schedule_and_chunking(tmp_path, scale):
             assert options["--policy.horizon"] == str(codig_defaults.horizon)
             assert options["--policy.n_action_steps"] == str(codig_defaults.n_action_steps)
             assert options["--policy.pretrained_backbone_weights"] == "null"  # offline
+
+
+def test_logged_losses_reads_lerobot_train_logs_between_progress_bars(tmp_path):
+    """Lines as `lerobot-train` writes them: tqdm's carriage-return progress bar runs into the log
+    lines, and steps are abbreviated (1K, 2K), so the order of the lines gives the step."""
+    run = tmp_path / "train"
+    (run / "checkpoints/last/pretrained_model").mkdir(parents=True)
+    (tmp_path / "train.log").write_text(
+        "Training:   5%|| 76/1500 [00:28<09:26,  2.51step/s]\r"
+        "INFO 2026-12-15 00:27:28 ot_train.py:641 step:75 smpl:5K ep:54 epch:5.37 loss:0.942 grdn:3.984 "
+        "lr:2.5e-05 updt_s:0.130 data_s:0.239 smp/s:173\n"
+        "00:00,  3.00step/s]INFO 2026-12-15 00:36:07 ot_train.py:641 step:2K smpl:96K ep:1K epch:107.38 "
+        "loss:0.041 grdn:2.079 lr:2.5e-07 updt_s:0.118 data_s:0.223 smp/s:188\n"
+    )
+    assert bench.logged_losses(run / "checkpoints/last/pretrained_model") == [0.942, 0.041]
+    assert bench.logged_losses(tmp_path / "elsewhere/checkpoints/last/pretrained_model") == []
