@@ -232,6 +232,47 @@ def plot(cells, results: Path) -> list[str]:
     return written
 
 
+def end_of_training(entry: dict) -> str:
+    """The last logged loss, and how much it fell over the last quarter of the schedule."""
+    losses = entry["losses"]
+    quarter_left = losses[(3 * len(losses)) // 4 - 1]
+    return f"{losses[-1]:.3f} ({100 * (losses[-1] - quarter_left) / quarter_left:+.0f}%)"
+
+
+def training_loss_lines(cells) -> list[str]:
+    """A table of the losses that cells recorded, one row per task and training seed."""
+    keys = sorted(
+        {
+            (task, cell["train_seed"])
+            for (task, _), group in cells.items()
+            for cell in group
+            if "training_losses" in cell
+        },
+        key=lambda key: (TASKS.index(key[0]), key[1]),
+    )
+    if not keys:
+        return []
+    lines = [
+        "## Diagnostic: is training over when the schedule ends?",
+        "",
+        "The last training loss `lerobot-train` logged for each cell's network (for CoDiG, the composed loss "
+        "of Eq. 16, on the same noise target as DiT's Eq. 7 loss), and in brackets its change over the last "
+        "quarter of the steps, while the cosine schedule takes the learning rate to zero. "
+        "LeRobot diffusion's loss is the same noise MSE. From the cell files' `training_losses`.",
+        "",
+        "| task | seed | " + " | ".join(ROWS[row].label for row in ROWS) + " |",
+        "|" + "---|" * (len(ROWS) + 2),
+    ]
+    for task, seed in keys:
+        values = []
+        for row in ROWS:
+            cell = next((c for c in cells.get((task, row), []) if c["train_seed"] == seed), None)
+            losses = cell.get("training_losses") if cell else None
+            values.append(end_of_training(losses["trained"]) if losses else "—")
+        lines.append(f"| {task} | {seed} | " + " | ".join(values) + " |")
+    return [*lines, ""]
+
+
 def diffusion_cost_sentence(results: Path) -> str:
     """Why the diffusion row lags the others: its training step's cost, from the committed benchmark."""
     benchmark = results.parent / "benchmarks" / "train_step_tiny_cpu.json"
@@ -308,6 +349,7 @@ def write_report(results: Path, output: Path) -> int:
     ]
     for image in images:
         lines += [f"![{image}]({relative}/{image})", ""]
+    lines += training_loss_lines(cells)
     fits = sorted((results / "open_loop").glob("*.json"))
     if fits:
         lines += [

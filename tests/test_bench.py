@@ -187,6 +187,36 @@ def test_report_with_three_training_seeds_shows_spread_and_per_seed_ordering(tmp
     assert (results / "table1.png").stat().st_size > 1000
 
 
+def test_report_shows_the_loss_at_the_end_of_training(tmp_path):
+    """The last logged loss and its change over the last quarter of the steps; a cell without
+    recorded losses shows as missing."""
+    from lerobot_codig.bench_report import write_report
+
+    results = tmp_path / "results"
+    machine = {"cpu": "test cpu", "cores": 2, "torch": torch.__version__, "python": "3", "cuda": None}
+    losses = [0.9, 0.5, 0.3, 0.2, 0.15, 0.12, 0.11, 0.10]  # three quarters in: 0.12
+    for row in ("dit", "codig"):
+        cell = {
+            "task": "door-open-v3",
+            "row": row,
+            "train_seed": 1,
+            "success_rate": 10.0,
+            "episodes": 50,
+            "git_commit": "0123456789abcdef",
+            "machine": machine,
+            "scale": {"name": "test"},
+        }
+        if row == "dit":
+            cell["training_losses"] = {"trained": {"steps": 8, "log_every_steps": 1, "losses": losses}}
+        bench.write_json_atomically(bench.cell_file(results, "door-open-v3", row, 1), cell)
+    assert write_report(results, tmp_path / "RESULTS.md") == 0
+    text = (tmp_path / "RESULTS.md").read_text()
+    section = text.split("## Diagnostic: is training over when the schedule ends?")[1]
+    row = next(line for line in section.splitlines() if line.startswith("| door-open-v3 | 1 |"))
+    assert row.split(" | ")[2:4] == ["0.100 (-17%)", "—"]  # DiT, DiT x2 (not run)
+    assert row.split(" | ")[4] == "—"  # CoDiG ran, but recorded no losses
+
+
 @pytest.mark.parametrize("scale", ["cpu", "gpu"])
 def test_every_trained_row_shares_the_schedule_and_chunking(tmp_path, scale):
     """The rows differ only in what the paper varies: LeRobot's diffusion gets the same warmup as the
