@@ -410,16 +410,18 @@ def add_training_losses(args: argparse.Namespace) -> int:
     """Give cell files written before cells recorded their losses the losses from the training
     logs that are still in ``--work``; says where each one came from."""
     added = 0
+    commit = git_commit()  # before this command modifies the (tracked) cell files
     for path in sorted((args.results / "cells").glob("*.json")):
         cell = json.loads(path.read_text())
-        if "training_losses" in cell:
+        recorded_by_the_cell = "training_losses" in cell and "training_losses_added_by" not in cell
+        if recorded_by_the_cell or ("training_losses" in cell and not args.again):
             continue
         losses = training_losses(args.work, cell["task"], cell["train_seed"], cell["row"], SCALES[args.scale])
         if not all(len(e["losses"]) == e["steps"] // e["log_every_steps"] for e in losses.values()):
             print(f"{path.name}: no complete training log under {args.work}; left as it is")
             continue
         cell["training_losses"] = losses
-        cell["training_losses_added_by"] = {"command": args.command_line, "git_commit": git_commit()}
+        cell["training_losses_added_by"] = {"command": args.command_line, "git_commit": commit}
         write_json_atomically(path, cell)
         added += 1
     print(f"added training losses to {added} cell file(s)")
@@ -664,6 +666,7 @@ def main(argv: list[str] | None = None) -> int:
     losses.add_argument("--scale", choices=sorted(SCALES), default="cpu")
     losses.add_argument("--work", type=Path, default=Path("outputs/bench"))
     losses.add_argument("--results", type=Path, default=Path("results/metaworld"))
+    losses.add_argument("--again", action="store_true", help="also redo the losses this command added before")
     study = commands.add_parser(
         "guidance-scale", help="success of a trained CoDiG cell against w (Eq. 14), on validation seeds"
     )

@@ -49,9 +49,10 @@ def test_one_cell_then_resume_then_report(tmp_path, capsys):
     assert bench.main(losses_command) == 0
     backfilled = json.loads(cell_path.read_text())
     assert backfilled["training_losses"] == recorded
-    assert backfilled["training_losses_added_by"]["command"].startswith(
-        "python -m lerobot_codig.bench losses"
-    )
+    added_by = backfilled["training_losses_added_by"]
+    assert added_by["command"].startswith("python -m lerobot_codig.bench losses")
+    # Taken before the command wrote any cell file, so its own writes do not mark the tree modified.
+    assert added_by["git_commit"] == bench.git_commit()
 
     capsys.readouterr()
     assert bench.main(arguments) == 0
