@@ -172,6 +172,9 @@ class CellRunner:
     scale: Scale
     device: str = "cpu"
     commands: list[str] = field(default_factory=list)
+    # The code this runner runs: read when it starts, so moving the checkout on during a long
+    # sweep cannot relabel the cells it still writes.
+    commit: str = field(default_factory=lambda: git_commit())
 
     def run(self, command: list[str], log: Path) -> float:
         log.parent.mkdir(parents=True, exist_ok=True)
@@ -361,7 +364,7 @@ class CellRunner:
                     "init_from",
                 )
             },
-            "git_commit": git_commit(),
+            "git_commit": self.commit,
             "machine": machine(),
             "commands": self.commands,
         }
