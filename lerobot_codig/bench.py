@@ -106,6 +106,11 @@ class Row:
     size: str = "base"  # "base" or "x2"
     pretrain: bool = False  # DiT x2 Pt.: init_from a motion model of the same size
 
+    @property
+    def uses_prior(self) -> bool:
+        """A visual row that needs a trained motion prior (to compose with, or to start from)."""
+        return self.policy_type == "codig_guidance" or self.pretrain
+
 
 ROWS: dict[str, Row] = {
     "dit": Row("DiT", "codig_dit", visual_demos=10),
@@ -174,7 +179,7 @@ class CellRunner:
     commands: list[str] = field(default_factory=list)
     # The code this runner runs: read when it starts, so moving the checkout on during a long
     # sweep cannot relabel the cells it still writes.
-    commit: str = field(default_factory=lambda: git_commit())
+    commit: str = field(default_factory=git_commit)
 
     def run(self, command: list[str], log: Path) -> float:
         log.parent.mkdir(parents=True, exist_ok=True)
@@ -240,7 +245,7 @@ class CellRunner:
                     "--wandb.enable=false",
                     *extra,
                 ],
-                output.parent / f"{output.name}.log",
+                training_log(output),
             )
         return final
 
@@ -320,7 +325,7 @@ class CellRunner:
         else:
             visual = self.dataset(task, "visual", row.visual_demos)
             extra = self.row_options(row)
-            if row.policy_type == "codig_guidance" or row.pretrain:
+            if row.uses_prior:
                 option = "motion_prior_path" if row.policy_type == "codig_guidance" else "init_from"
                 extra.append(f"--policy.{option}={self.prior(task, row.motion_demos, seed, row.size)}")
             checkpoint = self.train(row.policy_type, visual, run_dir / "train", seed, self.scale.steps, extra)
@@ -375,11 +380,15 @@ def log_every(steps: int) -> int:
     return max(steps // 20, 1)
 
 
+def training_log(output: Path) -> Path:
+    """Where `CellRunner.train` writes the `lerobot-train` log of a run in ``output``."""
+    return output.parent / f"{output.name}.log"
+
+
 def logged_losses(checkpoint: Path) -> list[float]:
     """The training losses `lerobot-train` logged for ``checkpoint``, in step order (one every
     `log_every(steps)` steps), read from the log that `CellRunner.train` wrote next to its run."""
-    output = checkpoint.parents[2]  # <output>/checkpoints/last/pretrained_model
-    log = output.parent / f"{output.name}.log"
+    log = training_log(checkpoint.parents[2])  # <output>/checkpoints/last/pretrained_model
     if not log.exists():
         return []
     return [float(loss) for loss in re.findall(r"\bstep:\S+\s.*?\bloss:([-+0-9.eE]+)", log.read_text())]
@@ -390,23 +399,18 @@ def training_losses(work: Path, task: str, seed: int, row_name: str, scale: Scal
     trained (``trained``; for MM, its prior) and for the motion prior it composes with or starts
     from (``prior``)."""
     row = ROWS[row_name]
-    last = Path("checkpoints") / "last" / "pretrained_model"
-    prior = {
-        "steps": scale.motion_steps,
-        "log_every_steps": log_every(scale.motion_steps),
-        "losses": logged_losses(prior_dir(work, task, seed, row.motion_demos, row.size) / last),
-    }
+
+    def run_losses(output: Path, steps: int) -> dict:
+        checkpoint = output / "checkpoints" / "last" / "pretrained_model"
+        return {"steps": steps, "log_every_steps": log_every(steps), "losses": logged_losses(checkpoint)}
+
+    prior = prior_dir(work, task, seed, row.motion_demos, row.size)
     if row.policy_type == "codig_motion":
-        return {"trained": prior}
-    trained = {
-        "steps": scale.steps,
-        "log_every_steps": log_every(scale.steps),
-        "losses": logged_losses(cell_run_dir(work, task, seed, row_name) / "train" / last),
-    }
-    return {
-        "trained": trained,
-        **({"prior": prior} if row.policy_type == "codig_guidance" or row.pretrain else {}),
-    }
+        return {"trained": run_losses(prior, scale.motion_steps)}
+    losses = {"trained": run_losses(cell_run_dir(work, task, seed, row_name) / "train", scale.steps)}
+    if row.uses_prior:
+        losses["prior"] = run_losses(prior, scale.motion_steps)
+    return losses
 
 
 def add_training_losses(args: argparse.Namespace) -> int:
