@@ -123,7 +123,7 @@ def verdicts(cells) -> list[str]:
         ("codig", "CoDiG", "diffusion", "LeRobot diffusion"),
         ("codig_m10", "CoDiG 10(10)", "dit", "DiT"),
     )
-    lines = []
+    tested = []
     for task in TASKS:
         for row, row_label, other, label in comparisons:
             # Only the training seeds both rows have, so that neither side gets more seeds' episodes.
@@ -137,16 +137,39 @@ def verdicts(cells) -> list[str]:
             (wins_a, n_a), (wins_b, n_b) = pooled_successes(ours), pooled_successes(baseline)
             rate_a, rate_b = 100 * wins_a / n_a, 100 * wins_b / n_b
             word = "beats" if rate_a > rate_b else ("ties" if rate_a == rate_b else "loses to")
-            p_value = fisher_exact_p(wins_a, n_a, wins_b, n_b)
-            significance = "significant at 5%" if p_value < 0.05 else "not significant at 5%"
-            p_text = f"{p_value:.2f}" if p_value >= 0.01 else f"{p_value:.1e}"
-            lines.append(
+            text = (
                 f"- {task}: {row_label} {word} {label}: {wins_a}/{n_a} vs {wins_b}/{n_b} "
-                f"({rate_a:.0f}% vs {rate_b:.0f}%; Fisher exact p = {p_text}, {significance})"
-                + per_seed_comparison(ours, baseline, row_label)
-                + "."
+                f"({rate_a:.0f}% vs {rate_b:.0f}%; "
             )
+            tested.append((text, fisher_exact_p(wins_a, n_a, wins_b, n_b), ours, baseline, row_label))
+    # Many comparisons are listed, so one of them reaching p < 0.05 by chance is likely; the verdict
+    # uses Holm's correction over the whole list, which keeps the chance of any false one under 5%.
+    adjusted = holm_adjusted([p_value for _, p_value, *_ in tested])
+    lines = []
+    for (text, p_value, ours, baseline, row_label), p_holm in zip(tested, adjusted, strict=True):
+        significance = "significant at 5%" if p_holm < 0.05 else "not significant at 5%"
+        lines.append(
+            f"{text}Fisher exact p = {p_text(p_value)}, Holm-adjusted {p_text(p_holm)}: {significance})"
+            + per_seed_comparison(ours, baseline, row_label)
+            + "."
+        )
     return lines
+
+
+def p_text(p_value: float) -> str:
+    return f"{p_value:.2f}" if p_value >= 0.01 else f"{p_value:.1e}"
+
+
+def holm_adjusted(p_values: list[float]) -> list[float]:
+    """Holm's step-down adjusted p-values, in the input order: the i-th smallest p is multiplied by
+    (m - i + 1), and the results are made non-decreasing in that order and capped at 1."""
+    order = sorted(range(len(p_values)), key=lambda index: p_values[index])
+    adjusted = [1.0] * len(p_values)
+    running = 0.0
+    for rank, index in enumerate(order):
+        running = max(running, min(1.0, (len(p_values) - rank) * p_values[index]))
+        adjusted[index] = running
+    return adjusted
 
 
 def per_seed_comparison(cells_a: list[dict], cells_b: list[dict], label_a: str) -> str:
@@ -337,7 +360,9 @@ def write_report(results: Path, output: Path) -> int:
         "",
         "Each comparison uses the training seeds both rows have. Where there are several, the test pools their "
         "episodes, treating every episode as independent; it ignores the spread between training seeds, so read "
-        "it with the per-seed ordering.",
+        'it with the per-seed ordering. The verdict "significant at 5%" uses Holm\'s correction over every '
+        'comparison in the list, so that the chance of even one false "significant" stays under 5%; with this '
+        "many tests, an unadjusted p just under 0.05 is expected by chance alone.",
         "",
         "## Table 2: scaling the motion-only data (10 visual demos)",
         "",

@@ -147,15 +147,27 @@ def test_fisher_exact_p_matches_known_values():
         assert fisher_exact_p(a, 50, b, 50) == pytest.approx(expected, rel=1e-6)
 
 
+def test_holm_adjusted_p_values_match_a_hand_computation():
+    from lerobot_codig.bench_report import holm_adjusted
+
+    # Sorted: 0.005 x 4 = 0.02, 0.01 x 3 = 0.03, 0.03 x 2 = 0.06, 0.04 x 1 -> raised to 0.06 (monotone).
+    assert holm_adjusted([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    assert holm_adjusted([0.9, 0.6]) == pytest.approx([1.0, 1.0])  # capped at 1
+    assert holm_adjusted([0.02]) == pytest.approx([0.02])  # one test: unchanged
+    assert holm_adjusted([]) == []
+
+
 def test_report_with_three_training_seeds_shows_spread_and_per_seed_ordering(tmp_path):
     """Three seeds switch a cell to mean ± sd, the plot to per-seed dots, and the verdict adds how
     often CoDiG's ordering holds seed by seed (the pooled Fisher test ignores between-seed spread).
-    A comparison uses only the training seeds both rows have."""
+    A comparison uses only the training seeds both rows have, and its verdict is Holm-corrected over
+    all the comparisons listed."""
     from lerobot_codig.bench_report import write_report
 
     results = tmp_path / "results"
     machine = {"cpu": "test cpu", "cores": 2, "torch": torch.__version__, "python": "3", "cuda": None}
     rates = {"codig": {1: 60.0, 2: 40.0, 3: 50.0}, "dit": {1: 32.0, 2: 44.0, 3: 30.0}, "mm": {1: 32.0}}
+    rates |= {"dit_x2": {1: 38.0}, "diffusion": {1: 38.0}}  # raw p = 0.045 each
     for row, by_seed in rates.items():
         for seed, rate in by_seed.items():
             bench.write_json_atomically(
@@ -175,15 +187,20 @@ def test_report_with_three_training_seeds_shows_spread_and_per_seed_ordering(tmp
     assert write_report(results, report) == 0
     text = report.read_text()
     table_row = next(line for line in text.splitlines() if line.startswith("| drawer-open-v3 |"))
-    assert table_row.split(" | ")[1:4] == ["35.3 ± 7.6 (n=3)", "—", "50.0 ± 10.0 (n=3)"]  # DiT, DiT x2, CoDiG
+    assert table_row.split(" | ")[1:4] == ["35.3 ± 7.6 (n=3)", "38", "50.0 ± 10.0 (n=3)"]  # DiT, DiT x2, CoDiG
     assert (
-        "CoDiG beats DiT: 75/150 vs 53/150 (50% vs 35%; Fisher exact p = 0.01, significant at 5%); "
+        "CoDiG beats DiT: 75/150 vs 53/150 (50% vs 35%; Fisher exact p = 0.01, Holm-adjusted 0.04: significant at 5%); "
         "CoDiG higher on 2 of 3 training seeds (seed 1: 60 vs 32, seed 2: 40 vs 44, seed 3: 50 vs 30)."
     ) in text
     # MM has only seed 1: CoDiG is compared on seed 1 alone, with no per-seed clause.
     assert (
-        "CoDiG beats its prior alone (MM): 30/50 vs 16/50 (60% vs 32%; Fisher exact p = 8.8e-03, significant at 5%)."
-        in text
+        "CoDiG beats its prior alone (MM): 30/50 vs 16/50 (60% vs 32%; Fisher exact p = 8.8e-03, "
+        "Holm-adjusted 0.04: significant at 5%)." in text
+    )
+    # Unadjusted, p = 0.045 would read as significant; among four comparisons it is not.
+    assert (
+        "CoDiG beats DiT x2: 30/50 vs 19/50 (60% vs 38%; Fisher exact p = 0.04, "
+        "Holm-adjusted 0.09: not significant at 5%)." in text
     )
     assert (results / "table1.png").stat().st_size > 1000
 
