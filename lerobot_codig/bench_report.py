@@ -244,10 +244,19 @@ def plot(cells, results: Path) -> list[str]:
                 for count, row in ((10, "codig_m10"), (50, "codig"), (100, "codig_m100"))
             ]
             points = [(x, y) for x, y in points if y is not None]
-            axis.plot([x for x, _ in points], [y for _, y in points], marker="o", label=task)
+            (line,) = axis.plot([x for x, _ in points], [y for _, y in points], marker="o", label=task)
+            # Points may average different numbers of training seeds: show each seed, as in Table 1.
+            for count, row in ((10, "codig_m10"), (50, "codig"), (100, "codig_m100")):
+                seed_rates = [cell["success_rate"] for cell in cells.get((task, row), [])]
+                if len(seed_rates) > 1:
+                    axis.scatter(
+                        [count] * len(seed_rates), seed_rates, s=10, marker="x", color=line.get_color()
+                    )
         axis.set_xlabel("motion-only demos for the prior")
         axis.set_ylabel("CoDiG success (%)")
-        axis.set_title("Table 2: scaling the motion data (10 visual demos)")
+        axis.set_title(
+            "Table 2: scaling the motion data (10 visual demos)\nline: mean over training seeds; x: one seed"
+        )
         axis.legend(fontsize=7)
         figure.tight_layout()
         figure.savefig(results / "table2.png", dpi=120)

@@ -187,7 +187,8 @@ def test_report_with_three_training_seeds_shows_spread_and_per_seed_ordering(tmp
     assert write_report(results, report) == 0
     text = report.read_text()
     table_row = next(line for line in text.splitlines() if line.startswith("| drawer-open-v3 |"))
-    assert table_row.split(" | ")[1:4] == ["35.3 ± 7.6 (n=3)", "38", "50.0 ± 10.0 (n=3)"]  # DiT, DiT x2, CoDiG
+    dit, dit_x2, codig = table_row.split(" | ")[1:4]
+    assert (dit, dit_x2, codig) == ("35.3 ± 7.6 (n=3)", "38", "50.0 ± 10.0 (n=3)")
     assert (
         "CoDiG beats DiT: 75/150 vs 53/150 (50% vs 35%; Fisher exact p = 0.01, Holm-adjusted 0.04: significant at 5%); "
         "CoDiG higher on 2 of 3 training seeds (seed 1: 60 vs 32, seed 2: 40 vs 44, seed 3: 50 vs 30)."
