@@ -186,6 +186,10 @@ def per_seed_comparison(cells_a: list[dict], cells_b: list[dict], label_a: str) 
     return f"; {label_a} higher on {above} of {len(shared)} training seeds ({pairs})"
 
 
+# Table 2's plot: the CoDiG rows by the number of motion-only demos their prior saw.
+CODIG_BY_MOTION_DEMOS = ((10, "codig_m10"), (50, "codig"), (100, "codig_m100"))
+
+
 def plot(cells, results: Path) -> list[str]:
     import matplotlib
 
@@ -233,20 +237,15 @@ def plot(cells, results: Path) -> list[str]:
         figure.tight_layout()
         figure.savefig(results / "table1.png", dpi=120)
         written.append("table1.png")
-    tasks = [
-        task for task in TASKS if any(cells.get((task, row)) for row in ("codig_m10", "codig", "codig_m100"))
-    ]
+    tasks = [task for task in TASKS if any(cells.get((task, row)) for _, row in CODIG_BY_MOTION_DEMOS)]
     if tasks:
         figure, axis = plt.subplots(figsize=(5, 3.5))
         for task in tasks:
-            points = [
-                (count, mean_rate(cells.get((task, row), [])))
-                for count, row in ((10, "codig_m10"), (50, "codig"), (100, "codig_m100"))
-            ]
+            points = [(count, mean_rate(cells.get((task, row), []))) for count, row in CODIG_BY_MOTION_DEMOS]
             points = [(x, y) for x, y in points if y is not None]
             (line,) = axis.plot([x for x, _ in points], [y for _, y in points], marker="o", label=task)
             # Points may average different numbers of training seeds: show each seed, as in Table 1.
-            for count, row in ((10, "codig_m10"), (50, "codig"), (100, "codig_m100")):
+            for count, row in CODIG_BY_MOTION_DEMOS:
                 seed_rates = [cell["success_rate"] for cell in cells.get((task, row), [])]
                 if len(seed_rates) > 1:
                     axis.scatter(
