@@ -263,6 +263,12 @@ def plot(cells, results: Path) -> list[str]:
     return written
 
 
+def per_cell_table_header(*extra_columns: str) -> list[str]:
+    """Header of a diagnostic table with one line per (task, training seed) and a column per row."""
+    columns = ["task", "seed", *(ROWS[row].label for row in ROWS), *extra_columns]
+    return ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+
+
 def end_of_training(entry: dict) -> str:
     """The last logged loss, and how much it fell over the last quarter of the schedule."""
     losses = entry["losses"]
@@ -291,8 +297,7 @@ def training_loss_lines(cells) -> list[str]:
         "quarter of the steps, while the cosine schedule takes the learning rate to zero. "
         "LeRobot diffusion's loss is the same noise MSE. From the cell files' `training_losses`.",
         "",
-        "| task | seed | " + " | ".join(ROWS[row].label for row in ROWS) + " |",
-        "|" + "---|" * (len(ROWS) + 2),
+        *per_cell_table_header(),
     ]
     for task, seed in keys:
         values = []
@@ -393,8 +398,7 @@ def write_report(results: Path, output: Path) -> int:
             "here: the scripted experts' actions are saturated (mostly ±1) and switch often, so a chunk that "
             "switches a step early scores badly yet succeeds (door-close).",
             "",
-            "| task | seed | " + " | ".join(ROWS[row].label for row in ROWS) + " | predict-the-mean |",
-            "|" + "---|" * (len(ROWS) + 3),
+            *per_cell_table_header("predict-the-mean"),
         ]
         for file in fits:
             fit = json.loads(file.read_text())
