@@ -32,6 +32,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from lerobot_codig.data.collect_metaworld import EVAL_SEED_START
+from lerobot_codig.stages import bin_path, last_checkpoint, lerobot_train_command, stage_environment
 
 TASKS = (
     "box-close-v3",
@@ -127,11 +128,6 @@ TABLE1_ROWS = ("dit", "dit_x2", "codig", "mm", "diffusion")
 TABLE2_ROWS = ("codig_m10", "codig", "codig_m100", "mm", "dit_x2_pt", "dit_v50")
 
 
-def bin_path(name: str) -> str:
-    candidate = Path(sys.executable).parent / name
-    return str(candidate) if candidate.exists() else name
-
-
 def git_commit() -> str:
     """HEAD of the checkout this module runs from, marked when tracked files differ from it."""
     here = Path(__file__).resolve().parent
@@ -185,14 +181,11 @@ class CellRunner:
         log.parent.mkdir(parents=True, exist_ok=True)
         self.commands.append(" ".join(command))
         print(f"    $ {' '.join(command)}", flush=True)
-        env = {
-            **os.environ,
-            "HF_HUB_OFFLINE": os.environ.get("HF_HUB_OFFLINE", "1"),
-            "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
-        }
         started = time.time()
         with open(log, "w") as handle:
-            process = subprocess.run(command, stdout=handle, stderr=subprocess.STDOUT, env=env)
+            process = subprocess.run(
+                command, stdout=handle, stderr=subprocess.STDOUT, env=stage_environment()
+            )
         if process.returncode != 0:
             raise RuntimeError(
                 f"failed ({process.returncode}): {' '.join(command)}\n{log.read_text()[-3000:]}"
@@ -224,29 +217,21 @@ class CellRunner:
     def train(
         self, policy_type: str, dataset: Path, output: Path, seed: int, steps: int, extra: list[str]
     ) -> Path:
-        final = output / "checkpoints" / "last" / "pretrained_model"
+        final = last_checkpoint(output)
         if not (final / "model.safetensors").exists():
             shutil.rmtree(output, ignore_errors=True)
-            self.run(
-                [
-                    bin_path("lerobot-train"),
-                    f"--policy.type={policy_type}",
-                    f"--dataset.repo_id=local/{dataset.name}",
-                    f"--dataset.root={dataset}",
-                    f"--output_dir={output}",
-                    f"--steps={steps}",
-                    f"--batch_size={self.scale.batch_size}",
-                    f"--save_freq={steps}",
-                    f"--log_freq={log_every(steps)}",
-                    "--num_workers=0",
-                    f"--seed={seed}",
-                    f"--policy.device={self.device}",
-                    "--policy.push_to_hub=false",
-                    "--wandb.enable=false",
-                    *extra,
-                ],
-                training_log(output),
+            command = lerobot_train_command(
+                policy_type,
+                dataset,
+                output,
+                steps=steps,
+                batch_size=self.scale.batch_size,
+                log_freq=log_every(steps),
+                seed=seed,
+                device=self.device,
+                extra=extra,
             )
+            self.run(command, training_log(output))
         return final
 
     def schedule_options(self) -> list[str]:
@@ -401,7 +386,7 @@ def training_losses(work: Path, task: str, seed: int, row_name: str, scale: Scal
     row = ROWS[row_name]
 
     def run_losses(output: Path, steps: int) -> dict:
-        checkpoint = output / "checkpoints" / "last" / "pretrained_model"
+        checkpoint = last_checkpoint(output)
         return {"steps": steps, "log_every_steps": log_every(steps), "losses": logged_losses(checkpoint)}
 
     prior = prior_dir(work, task, seed, row.motion_demos, row.size)
@@ -514,7 +499,7 @@ def guidance_scale_study(args: argparse.Namespace) -> int:
             "they are neither demonstration nor evaluation seeds"
         )
     run_dir = cell_run_dir(runner.work, args.task, args.seed, args.row)
-    checkpoint = run_dir / "train" / "checkpoints" / "last" / "pretrained_model"
+    checkpoint = last_checkpoint(run_dir / "train")
     if not (checkpoint / "model.safetensors").exists():
         raise SystemExit(
             f"no trained {args.row} checkpoint for {args.task} seed {args.seed} at {checkpoint}; train it "
@@ -598,7 +583,7 @@ def open_loop_fit(args: argparse.Namespace) -> int:
     }
     rows = {}
     for row, run_dir in candidates.items():
-        checkpoint = run_dir / "checkpoints" / "last" / "pretrained_model"
+        checkpoint = last_checkpoint(run_dir)
         if not (checkpoint / "model.safetensors").exists():
             continue
         overrides = [flag.replace("--policy.", "--", 1) for flag in scale.eval_sampler]

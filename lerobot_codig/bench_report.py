@@ -232,6 +232,8 @@ def plot(cells, results: Path) -> list[str]:
                     seed_dots_labelled = True
         axis.set_xticks([t + 0.4 - width / 2 for t in range(len(tasks))], tasks, rotation=15)
         axis.set_ylabel("success (%)")
+        # A fixed scale: tasks and plots compare at a glance, and an all-zero plot keeps its labels in view.
+        axis.set_ylim(0, 105)
         axis.set_title("Table 1 on MetaWorld (10 visual demos)")
         axis.legend(fontsize=7)
         figure.tight_layout()
@@ -253,6 +255,7 @@ def plot(cells, results: Path) -> list[str]:
                     )
         axis.set_xlabel("motion-only demos for the prior")
         axis.set_ylabel("CoDiG success (%)")
+        axis.set_ylim(0, 105)
         axis.set_title(
             "Table 2: scaling the motion data (10 visual demos)\nline: mean over training seeds; x: one seed"
         )

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -28,6 +27,7 @@ from lerobot_codig.data.collect_metaworld import (
     MOTION_DEMO_SEED_START,
     VISUAL_DEMO_SEED_START,
 )
+from lerobot_codig.stages import bin_path, last_checkpoint, lerobot_train_command, stage_environment
 
 
 @dataclass(frozen=True)
@@ -62,22 +62,12 @@ QUICK = {
 }
 
 
-def bin_path(name: str) -> str:
-    candidate = Path(sys.executable).parent / name
-    return str(candidate) if candidate.exists() else name
-
-
 def run(command: list[str], log: Path) -> None:
     """Run one stage, its full output in ``log``; fail with the log's tail if it fails."""
     log.parent.mkdir(parents=True, exist_ok=True)
     print(f"  $ {' '.join(command)}", flush=True)
-    env = {
-        **os.environ,
-        "HF_HUB_OFFLINE": os.environ.get("HF_HUB_OFFLINE", "1"),
-        "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
-    }
     with open(log, "w") as handle:
-        process = subprocess.run(command, stdout=handle, stderr=subprocess.STDOUT, env=env)
+        process = subprocess.run(command, stdout=handle, stderr=subprocess.STDOUT, env=stage_environment())
     if process.returncode != 0:
         tail = log.read_text()[-3000:]
         raise SystemExit(f"stage failed ({process.returncode}); last lines of {log}:\n{tail}")
@@ -86,30 +76,22 @@ def run(command: list[str], log: Path) -> None:
 def train_command(
     plan: QuickstartPlan, policy_type: str, dataset: Path, output: Path, steps: int, extra: list[str]
 ) -> list[str]:
-    return [
-        bin_path("lerobot-train"),
-        f"--policy.type={policy_type}",
-        f"--dataset.repo_id=local/{dataset.name}",
-        f"--dataset.root={dataset}",
-        f"--output_dir={output}",
-        f"--steps={steps}",
-        f"--batch_size={plan.batch_size}",
-        f"--save_freq={steps}",
-        f"--log_freq={max(steps // 10, 1)}",
-        "--num_workers=0",
-        f"--seed={plan.seed}",
-        "--policy.device=cpu",
-        "--policy.push_to_hub=false",
-        f"--policy.dit_preset={plan.preset}",
-        f"--policy.image_size=[{plan.image_size},{plan.image_size}]",
-        f"--policy.scheduler_warmup_steps={min(500, steps // 10)}",
-        "--wandb.enable=false",
-        *extra,
-    ]
-
-
-def checkpoint(output: Path) -> Path:
-    return output / "checkpoints" / "last" / "pretrained_model"
+    return lerobot_train_command(
+        policy_type,
+        dataset,
+        output,
+        steps=steps,
+        batch_size=plan.batch_size,
+        log_freq=max(steps // 10, 1),
+        seed=plan.seed,
+        device="cpu",
+        extra=[
+            f"--policy.dit_preset={plan.preset}",
+            f"--policy.image_size=[{plan.image_size},{plan.image_size}]",
+            f"--policy.scheduler_warmup_steps={min(500, steps // 10)}",
+            *extra,
+        ],
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -162,14 +144,14 @@ def main(argv: list[str] | None = None) -> int:
         "codig_guidance": (
             visual,
             plan.guidance_steps,
-            [f"--policy.motion_prior_path={checkpoint(output / 'train' / 'codig_motion')}"],
+            [f"--policy.motion_prior_path={last_checkpoint(output / 'train' / 'codig_motion')}"],
         ),
         "codig_dit": (visual, plan.dit_steps, []),
     }
     for index, (policy_type, (dataset, steps, extra)) in enumerate(runs.items(), start=2):
         run_dir = output / "train" / policy_type
         print(f"[{min(index, 4)}/5] lerobot-train {policy_type} on {dataset.name} ({steps} steps)")
-        if not (checkpoint(run_dir) / "model.safetensors").exists():
+        if not (last_checkpoint(run_dir) / "model.safetensors").exists():
             shutil.rmtree(
                 run_dir, ignore_errors=True
             )  # a half-finished run: lerobot-train refuses existing dirs
@@ -189,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
             run(
                 [
                     bin_path("lerobot-eval"),
-                    f"--policy.path={checkpoint(output / 'train' / policy_type)}",
+                    f"--policy.path={last_checkpoint(output / 'train' / policy_type)}",
                     "--env.type=metaworld_fast",
                     f"--env.task={plan.task}",
                     f"--env.image_size={plan.image_size}",
