@@ -123,6 +123,9 @@ ROWS: dict[str, Row] = {
     "codig_m100": Row("CoDiG 10(100)", "codig_guidance", visual_demos=10, motion_demos=100),
     "dit_x2_pt": Row("DiT x2 Pt.", "codig_dit", visual_demos=10, motion_demos=50, size="x2", pretrain=True),
     "dit_v50": Row("DiT (50 visual)", "codig_dit", visual_demos=50),
+    # Diagnostic, in no table of the paper: the motion model DiT x2 Pt. starts from, evaluated alone,
+    # to tell what its fine-tuning on the visual demos adds to a larger prior.
+    "mm_x2": Row("MM x2", "codig_motion", motion_demos=50, size="x2"),
 }
 TABLE1_ROWS = ("dit", "dit_x2", "codig", "mm", "diffusion")
 TABLE2_ROWS = ("codig_m10", "codig", "codig_m100", "mm", "dit_x2_pt", "dit_v50")

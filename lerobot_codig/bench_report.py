@@ -312,6 +312,45 @@ def training_loss_lines(cells) -> list[str]:
     return [*lines, ""]
 
 
+PRETRAINING_COLUMNS = ("mm", "mm_x2", "dit_x2", "dit_x2_pt", "codig")
+
+
+def pretraining_lines(cells) -> list[str]:
+    """Where DiT x2 Pt.'s success comes from: the motion model it starts from (MM x2), evaluated
+    alone, beside the same network without pretraining (DiT x2) and after fine-tuning (DiT x2 Pt.),
+    and beside the tiny prior (MM) and the CoDiG that composes with it; one line per training seed
+    that has an MM x2 cell."""
+    keys = sorted(
+        {
+            (cell["task"], cell["train_seed"])
+            for (_, row), group in cells.items()
+            if row == "mm_x2"
+            for cell in group
+        },
+        key=lambda key: (TASKS.index(key[0]), key[1]),
+    )
+    if not keys:
+        return []
+    columns = [ROWS[row].label for row in PRETRAINING_COLUMNS]
+    lines = [
+        "## Diagnostic: what DiT x2 Pt. gets from its pretraining",
+        "",
+        "Success (%) per training seed. MM x2 is the motion model DiT x2 Pt. is initialized from (50 motions, "
+        "DiT x2's size, no camera), evaluated alone (`python -m lerobot_codig.bench run --rows mm_x2`); DiT x2 is "
+        "the same network trained on the 10 visual demos from scratch. MM is the smaller prior CoDiG composes with.",
+        "",
+        "| task | seed | " + " | ".join(columns) + " |",
+        "|" + "---|" * (len(columns) + 2),
+    ]
+    for task, seed in keys:
+        values = []
+        for row in PRETRAINING_COLUMNS:
+            cell = next((c for c in cells.get((task, row), []) if c["train_seed"] == seed), None)
+            values.append(f"{cell['success_rate']:.0f}" if cell else "—")
+        lines.append(f"| {task} | {seed} | " + " | ".join(values) + " |")
+    return [*lines, ""]
+
+
 def diffusion_cost_sentence(results: Path) -> str:
     """Why the diffusion row lags the others: its training step's cost, from the committed benchmark."""
     benchmark = results.parent / "benchmarks" / "train_step_tiny_cpu.json"
@@ -390,6 +429,7 @@ def write_report(results: Path, output: Path) -> int:
     ]
     for image in images:
         lines += [f"![{image}]({relative}/{image})", ""]
+    lines += pretraining_lines(cells)
     lines += training_loss_lines(cells)
     fits = sorted((results / "open_loop").glob("*.json"))
     if fits:
@@ -451,6 +491,7 @@ def write_report(results: Path, output: Path) -> int:
         "python -m lerobot_codig.bench run --scale cpu --seeds 2,3 # more training seeds",
         "python -m lerobot_codig.bench guidance-scale --task door-close-v3   # diagnostic, validation seeds",
         "python -m lerobot_codig.bench fit --task door-close-v3              # diagnostic, training frames",
+        "python -m lerobot_codig.bench run --scale cpu --rows mm_x2 --tasks door-open-v3 --seeds 1,2  # diagnostic",
         "python -m lerobot_codig.bench report",
         "```",
         "",

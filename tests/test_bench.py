@@ -236,6 +236,27 @@ def test_report_shows_the_loss_at_the_end_of_training(tmp_path):
     assert row.split(" | ")[4] == "—"  # CoDiG ran, but recorded no losses
 
 
+def test_report_sets_the_pretraining_start_point_beside_the_pretrained_dit(tmp_path):
+    """An MM x2 cell (the motion model DiT x2 Pt. starts from, alone) gets a line per training seed
+    beside DiT x2, DiT x2 Pt., MM and CoDiG of that seed; seeds without one get no line."""
+    from lerobot_codig.bench_report import write_report
+
+    results = tmp_path / "results"
+    machine = {"cpu": "test cpu", "cores": 2, "torch": torch.__version__, "python": "3", "cuda": None}
+    rates = {"mm_x2": {2: 30.0}, "dit_x2_pt": {1: 58.0, 2: 50.0}, "codig": {2: 12.0}, "mm": {2: 6.0}}
+    for row, by_seed in rates.items():
+        for seed, rate in by_seed.items():
+            cell = {"task": "door-open-v3", "row": row, "train_seed": seed, "success_rate": rate}
+            cell |= {"episodes": 50, "git_commit": "0123456789abcdef", "machine": machine, "scale": {}}
+            bench.write_json_atomically(bench.cell_file(results, "door-open-v3", row, seed), cell)
+    assert write_report(results, tmp_path / "RESULTS.md") == 0
+    section = (tmp_path / "RESULTS.md").read_text().split("## Diagnostic: what DiT x2 Pt. gets from")[1]
+    section = section.split("\n## ")[0]
+    assert "| task | seed | MM | MM x2 | DiT x2 | DiT x2 Pt. | CoDiG |" in section
+    lines = [line for line in section.splitlines() if line.startswith("| door-open-v3 |")]
+    assert lines == ["| door-open-v3 | 2 | 6 | 30 | — | 50 | 12 |"]
+
+
 @pytest.mark.parametrize("scale", ["cpu", "gpu"])
 def test_every_trained_row_shares_the_schedule_and_chunking(tmp_path, scale):
     """The rows differ only in what the paper varies: LeRobot's diffusion gets the same warmup as the
