@@ -106,6 +106,12 @@ class Row:
     motion_demos: int = 0
     size: str = "base"  # "base" or "x2"
     pretrain: bool = False  # DiT x2 Pt.: init_from a motion model of the same size
+    prior_size: str | None = None  # the motion prior's size, where it differs from the trained network's
+
+    @property
+    def prior_network_size(self) -> str:
+        """The size of the motion model this row trains (MM) or composes with / starts from."""
+        return self.prior_size or self.size
 
     @property
     def uses_prior(self) -> bool:
@@ -126,6 +132,9 @@ ROWS: dict[str, Row] = {
     # Diagnostic, in no table of the paper: the motion model DiT x2 Pt. starts from, evaluated alone,
     # to tell what its fine-tuning on the visual demos adds to a larger prior.
     "mm_x2": Row("MM x2", "codig_motion", motion_demos=50, size="x2"),
+    # Diagnostic: CoDiG's tiny guidance composed with that same larger prior, to tell whether DiT x2
+    # Pt.'s lead over CoDiG comes from its larger prior or from fine-tuning the whole network.
+    "codig_px2": Row("CoDiG (x2 prior)", "codig_guidance", visual_demos=10, motion_demos=50, prior_size="x2"),
 }
 TABLE1_ROWS = ("dit", "dit_x2", "codig", "mm", "diffusion")
 TABLE2_ROWS = ("codig_m10", "codig", "codig_m100", "mm", "dit_x2_pt", "dit_v50")
@@ -309,13 +318,14 @@ class CellRunner:
         started = time.time()
         run_dir = cell_run_dir(self.work, task, seed, row_name)
         if row.policy_type == "codig_motion":
-            checkpoint = self.prior(task, row.motion_demos, seed, row.size)
+            checkpoint = self.prior(task, row.motion_demos, seed, row.prior_network_size)
         else:
             visual = self.dataset(task, "visual", row.visual_demos)
             extra = self.row_options(row)
             if row.uses_prior:
                 option = "motion_prior_path" if row.policy_type == "codig_guidance" else "init_from"
-                extra.append(f"--policy.{option}={self.prior(task, row.motion_demos, seed, row.size)}")
+                prior = self.prior(task, row.motion_demos, seed, row.prior_network_size)
+                extra.append(f"--policy.{option}={prior}")
             checkpoint = self.train(row.policy_type, visual, run_dir / "train", seed, self.scale.steps, extra)
         trained = time.time()
 
@@ -392,7 +402,7 @@ def training_losses(work: Path, task: str, seed: int, row_name: str, scale: Scal
         checkpoint = last_checkpoint(output)
         return {"steps": steps, "log_every_steps": log_every(steps), "losses": logged_losses(checkpoint)}
 
-    prior = prior_dir(work, task, seed, row.motion_demos, row.size)
+    prior = prior_dir(work, task, seed, row.motion_demos, row.prior_network_size)
     if row.policy_type == "codig_motion":
         return {"trained": run_losses(prior, scale.motion_steps)}
     losses = {"trained": run_losses(cell_run_dir(work, task, seed, row_name) / "train", scale.steps)}

@@ -312,19 +312,22 @@ def training_loss_lines(cells) -> list[str]:
     return [*lines, ""]
 
 
-PRETRAINING_COLUMNS = ("mm", "mm_x2", "dit_x2", "dit_x2_pt", "codig")
+PRETRAINING_COLUMNS = ("mm", "codig", "mm_x2", "codig_px2", "dit_x2", "dit_x2_pt")
+PRETRAINING_DIAGNOSTIC_ROWS = ("mm_x2", "codig_px2")
+# (row, the row it is tested against): does CoDiG on the larger prior close DiT x2 Pt.'s lead?
+PRETRAINING_COMPARISONS = (("codig_px2", "dit_x2_pt"), ("codig_px2", "codig"), ("mm_x2", "mm"))
 
 
 def pretraining_lines(cells) -> list[str]:
     """Where DiT x2 Pt.'s success comes from: the motion model it starts from (MM x2), evaluated
-    alone, beside the same network without pretraining (DiT x2) and after fine-tuning (DiT x2 Pt.),
-    and beside the tiny prior (MM) and the CoDiG that composes with it; one line per training seed
-    that has an MM x2 cell."""
+    alone and with CoDiG's guidance on top (CoDiG (x2 prior)), beside the same network without
+    pretraining (DiT x2) and after fine-tuning (DiT x2 Pt.), and beside the tiny prior (MM) and the
+    CoDiG that composes with it; one line per training seed that has a diagnostic cell."""
     keys = sorted(
         {
             (cell["task"], cell["train_seed"])
             for (_, row), group in cells.items()
-            if row == "mm_x2"
+            if row in PRETRAINING_DIAGNOSTIC_ROWS
             for cell in group
         },
         key=lambda key: (TASKS.index(key[0]), key[1]),
@@ -336,8 +339,10 @@ def pretraining_lines(cells) -> list[str]:
         "## Diagnostic: what DiT x2 Pt. gets from its pretraining",
         "",
         "Success (%) per training seed. MM x2 is the motion model DiT x2 Pt. is initialized from (50 motions, "
-        "DiT x2's size, no camera), evaluated alone (`python -m lerobot_codig.bench run --rows mm_x2`); DiT x2 is "
-        "the same network trained on the 10 visual demos from scratch. MM is the smaller prior CoDiG composes with.",
+        "DiT x2's size, no camera), evaluated alone; CoDiG (x2 prior) composes CoDiG's guidance (the tiny DiT, "
+        "trained with Eq. 16 on the 10 visual demos) with that same model. DiT x2 is the same network as DiT x2 "
+        "Pt. trained on the visual demos from scratch; MM is the tiny prior CoDiG composes with. "
+        "Rows `mm_x2` and `codig_px2` of `python -m lerobot_codig.bench run`.",
         "",
         "| task | seed | " + " | ".join(columns) + " |",
         "|" + "---|" * (len(columns) + 2),
@@ -348,7 +353,24 @@ def pretraining_lines(cells) -> list[str]:
             cell = next((c for c in cells.get((task, row), []) if c["train_seed"] == seed), None)
             values.append(f"{cell['success_rate']:.0f}" if cell else "—")
         lines.append(f"| {task} | {seed} | " + " | ".join(values) + " |")
-    return [*lines, ""]
+    lines.append("")
+    # Diagnostics chosen after Table 2 showed the gap: tested on their own, outside the Holm family above.
+    tests = []
+    for task in dict.fromkeys(task for task, _ in keys):
+        for row, other in PRETRAINING_COMPARISONS:
+            shared = {c["train_seed"] for c in cells.get((task, row), [])} & {
+                c["train_seed"] for c in cells.get((task, other), [])
+            }
+            if not shared:
+                continue
+            wins_a, n_a = pooled_successes([c for c in cells[(task, row)] if c["train_seed"] in shared])
+            wins_b, n_b = pooled_successes([c for c in cells[(task, other)] if c["train_seed"] in shared])
+            tests.append(
+                f"- {task}: {ROWS[row].label} vs {ROWS[other].label}: {wins_a}/{n_a} vs {wins_b}/{n_b} "
+                f"({'seed' if len(shared) == 1 else 'seeds'} {', '.join(map(str, sorted(shared)))}; Fisher exact p = "
+                f"{p_text(fisher_exact_p(wins_a, n_a, wins_b, n_b))}, unadjusted)."
+            )
+    return [*lines, *tests, ""] if tests else lines
 
 
 def diffusion_cost_sentence(results: Path) -> str:
@@ -491,7 +513,7 @@ def write_report(results: Path, output: Path) -> int:
         "python -m lerobot_codig.bench run --scale cpu --seeds 2,3 # more training seeds",
         "python -m lerobot_codig.bench guidance-scale --task door-close-v3   # diagnostic, validation seeds",
         "python -m lerobot_codig.bench fit --task door-close-v3              # diagnostic, training frames",
-        "python -m lerobot_codig.bench run --scale cpu --rows mm_x2 --tasks door-open-v3 --seeds 1,2  # diagnostic",
+        "python -m lerobot_codig.bench run --scale cpu --rows mm_x2,codig_px2 --tasks door-open-v3 --seeds 1,2",
         "python -m lerobot_codig.bench report",
         "```",
         "",

@@ -12,6 +12,7 @@ from lerobot.datasets import LeRobotDataset, resolve_delta_timestamps
 from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
 from lerobot_codig import bench
+from lerobot_codig.bench_report import fisher_exact_p
 
 
 @pytest.mark.slow
@@ -237,13 +238,15 @@ def test_report_shows_the_loss_at_the_end_of_training(tmp_path):
 
 
 def test_report_sets_the_pretraining_start_point_beside_the_pretrained_dit(tmp_path):
-    """An MM x2 cell (the motion model DiT x2 Pt. starts from, alone) gets a line per training seed
-    beside DiT x2, DiT x2 Pt., MM and CoDiG of that seed; seeds without one get no line."""
+    """The MM x2 and CoDiG (x2 prior) diagnostic cells get a line per training seed beside MM,
+    CoDiG, DiT x2 and DiT x2 Pt. of that seed, and an unadjusted test against DiT x2 Pt. over the
+    seeds both have; seeds without a diagnostic cell get no line."""
     from lerobot_codig.bench_report import write_report
 
     results = tmp_path / "results"
     machine = {"cpu": "test cpu", "cores": 2, "torch": torch.__version__, "python": "3", "cuda": None}
-    rates = {"mm_x2": {2: 30.0}, "dit_x2_pt": {1: 58.0, 2: 50.0}, "codig": {2: 12.0}, "mm": {2: 6.0}}
+    rates = {"mm_x2": {2: 30.0}, "codig_px2": {2: 20.0}, "dit_x2_pt": {1: 58.0, 2: 50.0}, "codig": {2: 12.0}}
+    rates |= {"mm": {2: 6.0}}
     for row, by_seed in rates.items():
         for seed, rate in by_seed.items():
             cell = {"task": "door-open-v3", "row": row, "train_seed": seed, "success_rate": rate}
@@ -252,9 +255,29 @@ def test_report_sets_the_pretraining_start_point_beside_the_pretrained_dit(tmp_p
     assert write_report(results, tmp_path / "RESULTS.md") == 0
     section = (tmp_path / "RESULTS.md").read_text().split("## Diagnostic: what DiT x2 Pt. gets from")[1]
     section = section.split("\n## ")[0]
-    assert "| task | seed | MM | MM x2 | DiT x2 | DiT x2 Pt. | CoDiG |" in section
+    assert "| task | seed | MM | CoDiG | MM x2 | CoDiG (x2 prior) | DiT x2 | DiT x2 Pt. |" in section
     lines = [line for line in section.splitlines() if line.startswith("| door-open-v3 |")]
-    assert lines == ["| door-open-v3 | 2 | 6 | 30 | — | 50 | 12 |"]
+    assert lines == ["| door-open-v3 | 2 | 6 | 12 | 30 | 20 | — | 50 |"]
+    # Seed 1 has DiT x2 Pt. only, so the test uses seed 2's 50 episodes: 10/50 vs 25/50.
+    assert (
+        "- door-open-v3: CoDiG (x2 prior) vs DiT x2 Pt.: 10/50 vs 25/50 (seed 2; Fisher exact p = "
+        f"{fisher_exact_p(10, 50, 25, 50):.1e}, unadjusted)." in section
+    )
+
+
+def test_a_row_can_compose_with_a_prior_of_another_size(tmp_path):
+    """CoDiG (x2 prior) trains the tiny guidance but composes with the x2 motion model, the one
+    DiT x2 Pt. starts from and MM x2 evaluates: all three share one cached prior."""
+    runner = bench.CellRunner(work=tmp_path, results=tmp_path, scale=bench.SCALES["cpu"])
+    x2_option = bench.SCALES["cpu"].dit_x2_overrides[0]
+    assert x2_option not in runner.row_options(bench.ROWS["codig_px2"])
+    assert x2_option in runner.row_options(bench.ROWS["dit_x2_pt"])
+    priors = {
+        bench.prior_dir(tmp_path, "t", 1, r.motion_demos, r.prior_network_size)
+        for r in (bench.ROWS["codig_px2"], bench.ROWS["dit_x2_pt"], bench.ROWS["mm_x2"])
+    }
+    assert priors == {tmp_path / "priors/t/seed1/motion50_x2"}
+    assert bench.ROWS["codig"].prior_network_size == "base"
 
 
 @pytest.mark.parametrize("scale", ["cpu", "gpu"])
