@@ -314,8 +314,14 @@ def training_loss_lines(cells) -> list[str]:
 
 PRETRAINING_COLUMNS = ("mm", "codig", "mm_x2", "codig_px2", "dit_x2", "dit_x2_pt")
 PRETRAINING_DIAGNOSTIC_ROWS = ("mm_x2", "codig_px2")
-# (row, the row it is tested against): does CoDiG on the larger prior close DiT x2 Pt.'s lead?
-PRETRAINING_COMPARISONS = (("codig_px2", "dit_x2_pt"), ("codig_px2", "codig"), ("mm_x2", "mm"))
+# (row, the row it is tested against): does CoDiG on the larger prior close DiT x2 Pt.'s lead, does
+# its guidance add to that prior, and is the larger prior alone better than the tiny one?
+PRETRAINING_COMPARISONS = (
+    ("codig_px2", "dit_x2_pt"),
+    ("codig_px2", "codig"),
+    ("codig_px2", "mm_x2"),
+    ("mm_x2", "mm"),
+)
 
 
 def pretraining_lines(cells) -> list[str]:

@@ -263,6 +263,9 @@ def test_report_sets_the_pretraining_start_point_beside_the_pretrained_dit(tmp_p
         "- door-open-v3: CoDiG (x2 prior) vs DiT x2 Pt.: 10/50 vs 25/50 (seed 2; Fisher exact p = "
         f"{fisher_exact_p(10, 50, 25, 50):.1e}, unadjusted)." in section
     )
+    assert (
+        "- door-open-v3: CoDiG (x2 prior) vs MM x2: 10/50 vs 15/50 (seed 2; Fisher exact p = 0.36" in section
+    )
 
 
 def test_a_row_can_compose_with_a_prior_of_another_size(tmp_path):
