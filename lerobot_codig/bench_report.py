@@ -110,6 +110,23 @@ def pooled_successes(cells: list[dict]) -> tuple[int, int]:
     )
 
 
+def on_shared_seeds(cells, task: str, row: str, other: str) -> tuple[list[dict], list[dict]]:
+    """Both rows' cells on the training seeds both rows have, so that neither side gets more seeds'
+    episodes; empty lists where they share none."""
+    shared = {cell["train_seed"] for cell in cells.get((task, row), [])} & {
+        cell["train_seed"] for cell in cells.get((task, other), [])
+    }
+    return tuple(
+        [cell for cell in cells.get((task, name), []) if cell["train_seed"] in shared]
+        for name in (row, other)
+    )
+
+
+def cell_at(cells, task: str, row: str, seed: int) -> dict | None:
+    """A row's cell at one training seed, if it has run."""
+    return next((cell for cell in cells.get((task, row), []) if cell["train_seed"] == seed), None)
+
+
 def verdicts(cells) -> list[str]:
     """CoDiG against DiT (the paper's comparison), its own prior (does the guidance help?), and each
     other baseline that has run: the larger DiT, the pretrained one, DiT on 5x the paired demos,
@@ -126,14 +143,9 @@ def verdicts(cells) -> list[str]:
     tested = []
     for task in TASKS:
         for row, row_label, other, label in comparisons:
-            # Only the training seeds both rows have, so that neither side gets more seeds' episodes.
-            shared = {cell["train_seed"] for cell in cells.get((task, row), [])} & {
-                cell["train_seed"] for cell in cells.get((task, other), [])
-            }
-            if not shared:
+            ours, baseline = on_shared_seeds(cells, task, row, other)
+            if not ours:
                 continue
-            ours = [cell for cell in cells[(task, row)] if cell["train_seed"] in shared]
-            baseline = [cell for cell in cells[(task, other)] if cell["train_seed"] in shared]
             (wins_a, n_a), (wins_b, n_b) = pooled_successes(ours), pooled_successes(baseline)
             rate_a, rate_b = 100 * wins_a / n_a, 100 * wins_b / n_b
             word = "beats" if rate_a > rate_b else ("ties" if rate_a == rate_b else "loses to")
@@ -305,7 +317,7 @@ def training_loss_lines(cells) -> list[str]:
     for task, seed in keys:
         values = []
         for row in ROWS:
-            cell = next((c for c in cells.get((task, row), []) if c["train_seed"] == seed), None)
+            cell = cell_at(cells, task, row, seed)
             losses = cell.get("training_losses") if cell else None
             values.append(end_of_training(losses["trained"]) if losses else "—")
         lines.append(f"| {task} | {seed} | " + " | ".join(values) + " |")
@@ -356,7 +368,7 @@ def pretraining_lines(cells) -> list[str]:
     for task, seed in keys:
         values = []
         for row in PRETRAINING_COLUMNS:
-            cell = next((c for c in cells.get((task, row), []) if c["train_seed"] == seed), None)
+            cell = cell_at(cells, task, row, seed)
             values.append(f"{cell['success_rate']:.0f}" if cell else "—")
         lines.append(f"| {task} | {seed} | " + " | ".join(values) + " |")
     lines.append("")
@@ -364,16 +376,14 @@ def pretraining_lines(cells) -> list[str]:
     tests = []
     for task in dict.fromkeys(task for task, _ in keys):
         for row, other in PRETRAINING_COMPARISONS:
-            shared = {c["train_seed"] for c in cells.get((task, row), [])} & {
-                c["train_seed"] for c in cells.get((task, other), [])
-            }
-            if not shared:
+            ours, baseline = on_shared_seeds(cells, task, row, other)
+            if not ours:
                 continue
-            wins_a, n_a = pooled_successes([c for c in cells[(task, row)] if c["train_seed"] in shared])
-            wins_b, n_b = pooled_successes([c for c in cells[(task, other)] if c["train_seed"] in shared])
+            shared = sorted(cell["train_seed"] for cell in ours)
+            (wins_a, n_a), (wins_b, n_b) = pooled_successes(ours), pooled_successes(baseline)
             tests.append(
                 f"- {task}: {ROWS[row].label} vs {ROWS[other].label}: {wins_a}/{n_a} vs {wins_b}/{n_b} "
-                f"({'seed' if len(shared) == 1 else 'seeds'} {', '.join(map(str, sorted(shared)))}; Fisher exact p = "
+                f"({'seed' if len(shared) == 1 else 'seeds'} {', '.join(map(str, shared))}; Fisher exact p = "
                 f"{p_text(fisher_exact_p(wins_a, n_a, wins_b, n_b))}, unadjusted)."
             )
     return [*lines, *tests, ""] if tests else lines
