@@ -107,6 +107,22 @@ class Row:
     size: str = "base"  # "base" or "x2"
     pretrain: bool = False  # DiT x2 Pt.: init_from a motion model of the same size
     prior_size: str | None = None  # the motion prior's size, where it differs from the trained network's
+    # A diagnostic's longer schedule: the row's own network trains this many times the scale's steps
+    # (its prior, if any, is the shared one, trained for the usual number).
+    steps_factor: int = 1
+
+    def __post_init__(self):
+        if self.steps_factor != 1 and self.policy_type == "codig_motion":
+            raise ValueError(
+                f"Row {self.label!r}: steps_factor={self.steps_factor} on a codig_motion row would retrain the "
+                "prior that other rows share; set it on the visual row that composes with or starts from it"
+            )
+
+    def training_steps(self, scale: Scale) -> int:
+        """How many steps ``lerobot-train`` runs for the network this row trains (for MM, its prior)."""
+        if self.policy_type == "codig_motion":
+            return scale.motion_steps
+        return scale.steps * self.steps_factor
 
     @property
     def prior_network_size(self) -> str:
@@ -135,6 +151,19 @@ ROWS: dict[str, Row] = {
     # Diagnostic: CoDiG's tiny guidance composed with that same larger prior, to tell whether DiT x2
     # Pt.'s lead over CoDiG comes from its larger prior or from fine-tuning the whole network.
     "codig_px2": Row("CoDiG (x2 prior)", "codig_guidance", visual_demos=10, motion_demos=50, prior_size="x2"),
+    # Diagnostic: CoDiG's and DiT x2 Pt.'s visual stage trained for four times the steps, on the same
+    # priors, to tell whether DiT x2 Pt.'s lead on door-open is the zero-initialized guidance's slower
+    # start (it would close) or a limit of training a guidance beside a frozen prior (it would not).
+    "codig_4x": Row("CoDiG (4x steps)", "codig_guidance", visual_demos=10, motion_demos=50, steps_factor=4),
+    "dit_x2_pt_4x": Row(
+        "DiT x2 Pt. (4x steps)",
+        "codig_dit",
+        visual_demos=10,
+        motion_demos=50,
+        size="x2",
+        pretrain=True,
+        steps_factor=4,
+    ),
 }
 TABLE1_ROWS = ("dit", "dit_x2", "codig", "mm", "diffusion")
 TABLE2_ROWS = ("codig_m10", "codig", "codig_m100", "mm", "dit_x2_pt", "dit_v50")
@@ -246,22 +275,23 @@ class CellRunner:
             self.run(command, training_log(output))
         return final
 
-    def schedule_options(self) -> list[str]:
+    def schedule_options(self, steps: int) -> list[str]:
         # Every row, LeRobot's diffusion included, gets the same learning-rate schedule: the cosine
-        # preset warmed up over a tenth of the steps. The presets' default warmup (500) would be a
-        # third of the CPU scale's 1500 steps.
-        return [f"--policy.scheduler_warmup_steps={min(500, self.scale.steps // 10)}"]
+        # preset (decaying over the run's ``steps``) warmed up over a tenth of them, at most the
+        # presets' default of 500, which would be a third of the CPU scale's 1500 steps.
+        return [f"--policy.scheduler_warmup_steps={min(500, steps // 10)}"]
 
-    def codig_options(self) -> list[str]:
+    def codig_options(self, steps: int) -> list[str]:
         size = self.scale.image_size
         return [
             f"--policy.dit_preset={self.scale.preset}",
             f"--policy.image_size=[{size},{size}]",
-            *self.schedule_options(),
+            *self.schedule_options(steps),
         ]
 
     def row_options(self, row: Row) -> list[str]:
         """A trained row's `lerobot-train` options, except the paths to its motion prior."""
+        steps = row.training_steps(self.scale)
         if row.policy_type == "diffusion":
             # Offline (no pretrained ResNet download); the chunking of the codig_* defaults.
             return [
@@ -269,14 +299,15 @@ class CellRunner:
                 "--policy.use_group_norm=true",
                 "--policy.horizon=16",
                 "--policy.n_action_steps=8",
-                *self.schedule_options(),
+                *self.schedule_options(steps),
                 *self.scale.diffusion_overrides,
             ]
-        return self.codig_options() + (list(self.scale.dit_x2_overrides) if row.size == "x2" else [])
+        return self.codig_options(steps) + (list(self.scale.dit_x2_overrides) if row.size == "x2" else [])
 
     def prior(self, task: str, motions: int, seed: int, size: str) -> Path:
         dataset = self.dataset(task, "motion", motions)
-        extra = self.codig_options() + (list(self.scale.dit_x2_overrides) if size == "x2" else [])
+        extra = self.codig_options(self.scale.motion_steps)
+        extra += list(self.scale.dit_x2_overrides) if size == "x2" else []
         return self.train(
             "codig_motion",
             dataset,
@@ -326,7 +357,8 @@ class CellRunner:
                 option = "motion_prior_path" if row.policy_type == "codig_guidance" else "init_from"
                 prior = self.prior(task, row.motion_demos, seed, row.prior_network_size)
                 extra.append(f"--policy.{option}={prior}")
-            checkpoint = self.train(row.policy_type, visual, run_dir / "train", seed, self.scale.steps, extra)
+            steps = row.training_steps(self.scale)
+            checkpoint = self.train(row.policy_type, visual, run_dir / "train", seed, steps, extra)
         trained = time.time()
 
         info = self.evaluate(
@@ -344,9 +376,7 @@ class CellRunner:
             "motion_demos": row.motion_demos,
             "demo_seeds": "0..N-1 (successful expert episodes only)",
             "eval_seeds": [EVAL_SEED_START, EVAL_SEED_START + self.scale.eval_episodes - 1],
-            "training_steps": self.scale.steps
-            if row.policy_type != "codig_motion"
-            else self.scale.motion_steps,
+            "training_steps": row.training_steps(self.scale),
             "scale": asdict(self.scale),
             "success_rate": overall["pc_success"],
             "episodes": overall["n_episodes"],
@@ -405,7 +435,8 @@ def training_losses(work: Path, task: str, seed: int, row_name: str, scale: Scal
     prior = prior_dir(work, task, seed, row.motion_demos, row.prior_network_size)
     if row.policy_type == "codig_motion":
         return {"trained": run_losses(prior, scale.motion_steps)}
-    losses = {"trained": run_losses(cell_run_dir(work, task, seed, row_name) / "train", scale.steps)}
+    trained = cell_run_dir(work, task, seed, row_name) / "train"
+    losses = {"trained": run_losses(trained, row.training_steps(scale))}
     if row.uses_prior:
         losses["prior"] = run_losses(prior, scale.motion_steps)
     return losses

@@ -292,7 +292,9 @@ def test_every_trained_row_shares_the_schedule_and_chunking(tmp_path, scale):
     codig_defaults = PreTrainedConfig.get_choice_class("codig_dit")()
     for name, row in bench.ROWS.items():
         options = dict(option.split("=", 1) for option in runner.row_options(row))
-        assert options["--policy.scheduler_warmup_steps"] == str(min(500, steps // 10)), name
+        # A diagnostic's longer schedule keeps the shape: warmup a tenth of its steps, at most 500.
+        warmup = min(500, row.steps_factor * steps // 10)
+        assert options["--policy.scheduler_warmup_steps"] == str(warmup), name
         if row.policy_type == "diffusion":
             assert options["--policy.horizon"] == str(codig_defaults.horizon)
             assert options["--policy.n_action_steps"] == str(codig_defaults.n_action_steps)
@@ -313,3 +315,21 @@ def test_logged_losses_reads_lerobot_train_logs_between_progress_bars(tmp_path):
     )
     assert bench.logged_losses(run / "checkpoints/last/pretrained_model") == [0.942, 0.041]
     assert bench.logged_losses(tmp_path / "elsewhere/checkpoints/last/pretrained_model") == []
+
+
+def test_a_longer_diagnostic_schedule_trains_only_the_rows_own_network(tmp_path):
+    """CoDiG (4x steps) and DiT x2 Pt. (4x steps) train their visual stage for four times the CPU
+    scale's steps, on the very priors CoDiG and DiT x2 Pt. use, and a longer prior is refused."""
+    cpu = bench.SCALES["cpu"]
+    for long, usual in (("codig_4x", "codig"), ("dit_x2_pt_4x", "dit_x2_pt")):
+        long_row, usual_row = bench.ROWS[long], bench.ROWS[usual]
+        assert long_row.training_steps(cpu) == 4 * usual_row.training_steps(cpu) == 4 * cpu.steps
+        assert bench.prior_dir(tmp_path, "t", 1, long_row.motion_demos, long_row.prior_network_size) == (
+            bench.prior_dir(tmp_path, "t", 1, usual_row.motion_demos, usual_row.prior_network_size)
+        )
+        runner = bench.CellRunner(work=tmp_path, results=tmp_path, scale=cpu)
+        differing = set(runner.row_options(long_row)) ^ set(runner.row_options(usual_row))
+        assert differing == {"--policy.scheduler_warmup_steps=500", "--policy.scheduler_warmup_steps=150"}
+    assert bench.ROWS["mm"].training_steps(cpu) == cpu.motion_steps
+    with pytest.raises(ValueError, match="steps_factor=2 on a codig_motion row"):
+        bench.Row("MM longer", "codig_motion", motion_demos=50, steps_factor=2)
