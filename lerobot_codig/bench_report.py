@@ -10,6 +10,7 @@ import json
 import math
 import statistics
 from collections import defaultdict
+from dataclasses import dataclass
 from pathlib import Path
 
 from lerobot_codig.bench import ROWS, SCALES, TABLE1_ROWS, TABLE2_ROWS, TASKS
@@ -324,58 +325,93 @@ def training_loss_lines(cells) -> list[str]:
     return [*lines, ""]
 
 
-PRETRAINING_COLUMNS = ("mm", "codig", "mm_x2", "codig_px2", "dit_x2", "dit_x2_pt")
-PRETRAINING_DIAGNOSTIC_ROWS = ("mm_x2", "codig_px2")
-# (row, the row it is tested against): does CoDiG on the larger prior close DiT x2 Pt.'s lead, does
-# its guidance add to that prior, and is the larger prior alone better than the tiny one?
-PRETRAINING_COMPARISONS = (
-    ("codig_px2", "dit_x2_pt"),
-    ("codig_px2", "codig"),
-    ("codig_px2", "mm_x2"),
-    ("mm_x2", "mm"),
+@dataclass(frozen=True)
+class Diagnostic:
+    """A table of diagnostic rows beside the rows they explain, one line per (task, training seed)
+    that has a diagnostic cell, and Fisher tests of chosen pairs. The diagnostics were chosen after
+    the tables showed a gap, so their tests stand on their own, outside the Holm family of Table 1."""
+
+    title: str
+    explanation: str
+    columns: tuple[str, ...]  # rows, in table order
+    diagnostic_rows: tuple[str, ...]  # the columns whose cells give a (task, seed) its line
+    comparisons: tuple[tuple[str, str], ...]  # (row, the row it is tested against)
+
+
+PRETRAINING = Diagnostic(
+    title="what DiT x2 Pt. gets from its pretraining",
+    explanation=(
+        "Success (%) per training seed. MM x2 is the motion model DiT x2 Pt. is initialized from (50 motions, "
+        "DiT x2's size, no camera), evaluated alone; CoDiG (x2 prior) composes CoDiG's guidance (the tiny DiT, "
+        "trained with Eq. 16 on the 10 visual demos) with that same model. DiT x2 is the same network as DiT x2 "
+        "Pt. trained on the visual demos from scratch; MM is the tiny prior CoDiG composes with. "
+        "Rows `mm_x2` and `codig_px2` of `python -m lerobot_codig.bench run`."
+    ),
+    columns=("mm", "codig", "mm_x2", "codig_px2", "dit_x2", "dit_x2_pt"),
+    diagnostic_rows=("mm_x2", "codig_px2"),
+    # Does CoDiG on the larger prior close DiT x2 Pt.'s lead, does its guidance add to that prior,
+    # and is the larger prior alone better than the tiny one?
+    comparisons=(
+        ("codig_px2", "dit_x2_pt"),
+        ("codig_px2", "codig"),
+        ("codig_px2", "mm_x2"),
+        ("mm_x2", "mm"),
+    ),
+)
+
+LONGER_TRAINING = Diagnostic(
+    title="does the guidance catch up when it trains longer?",
+    explanation=(
+        "Success (%) per training seed. The 4x rows train their visual stage for four times the steps of every "
+        "other row (the cosine schedule stretched to match), on the same cached priors: CoDiG's guidance beside "
+        "its frozen 50-motion prior, and DiT x2 Pt.'s fine-tuning of its 50-motion x2 prior. If DiT x2 Pt.'s lead "
+        "is the zero-initialized guidance's slower start, CoDiG (4x steps) closes it. "
+        "Rows `codig_4x` and `dit_x2_pt_4x` of `python -m lerobot_codig.bench run`; these cells exceed the "
+        "20-minute CPU budget, which is why they are a diagnostic and not the preset."
+    ),
+    columns=("mm", "codig", "codig_4x", "dit_x2_pt", "dit_x2_pt_4x"),
+    diagnostic_rows=("codig_4x", "dit_x2_pt_4x"),
+    comparisons=(
+        ("codig_4x", "codig"),
+        ("codig_4x", "dit_x2_pt"),
+        ("codig_4x", "dit_x2_pt_4x"),
+        ("dit_x2_pt_4x", "dit_x2_pt"),
+    ),
 )
 
 
-def pretraining_lines(cells) -> list[str]:
-    """Where DiT x2 Pt.'s success comes from: the motion model it starts from (MM x2), evaluated
-    alone and with CoDiG's guidance on top (CoDiG (x2 prior)), beside the same network without
-    pretraining (DiT x2) and after fine-tuning (DiT x2 Pt.), and beside the tiny prior (MM) and the
-    CoDiG that composes with it; one line per training seed that has a diagnostic cell."""
+def diagnostic_lines(cells, diagnostic: Diagnostic) -> list[str]:
+    """``diagnostic``'s section of RESULTS.md; nothing until one of its diagnostic cells exists."""
     keys = sorted(
         {
             (cell["task"], cell["train_seed"])
             for (_, row), group in cells.items()
-            if row in PRETRAINING_DIAGNOSTIC_ROWS
+            if row in diagnostic.diagnostic_rows
             for cell in group
         },
         key=lambda key: (TASKS.index(key[0]), key[1]),
     )
     if not keys:
         return []
-    columns = [ROWS[row].label for row in PRETRAINING_COLUMNS]
+    columns = [ROWS[row].label for row in diagnostic.columns]
     lines = [
-        "## Diagnostic: what DiT x2 Pt. gets from its pretraining",
+        f"## Diagnostic: {diagnostic.title}",
         "",
-        "Success (%) per training seed. MM x2 is the motion model DiT x2 Pt. is initialized from (50 motions, "
-        "DiT x2's size, no camera), evaluated alone; CoDiG (x2 prior) composes CoDiG's guidance (the tiny DiT, "
-        "trained with Eq. 16 on the 10 visual demos) with that same model. DiT x2 is the same network as DiT x2 "
-        "Pt. trained on the visual demos from scratch; MM is the tiny prior CoDiG composes with. "
-        "Rows `mm_x2` and `codig_px2` of `python -m lerobot_codig.bench run`.",
+        diagnostic.explanation,
         "",
         "| task | seed | " + " | ".join(columns) + " |",
         "|" + "---|" * (len(columns) + 2),
     ]
     for task, seed in keys:
         values = []
-        for row in PRETRAINING_COLUMNS:
+        for row in diagnostic.columns:
             cell = cell_at(cells, task, row, seed)
             values.append(f"{cell['success_rate']:.0f}" if cell else "—")
         lines.append(f"| {task} | {seed} | " + " | ".join(values) + " |")
     lines.append("")
-    # Diagnostics chosen after Table 2 showed the gap: tested on their own, outside the Holm family above.
     tests = []
     for task in dict.fromkeys(task for task, _ in keys):
-        for row, other in PRETRAINING_COMPARISONS:
+        for row, other in diagnostic.comparisons:
             ours, baseline = on_shared_seeds(cells, task, row, other)
             if not ours:
                 continue
@@ -467,7 +503,8 @@ def write_report(results: Path, output: Path) -> int:
     ]
     for image in images:
         lines += [f"![{image}]({relative}/{image})", ""]
-    lines += pretraining_lines(cells)
+    lines += diagnostic_lines(cells, PRETRAINING)
+    lines += diagnostic_lines(cells, LONGER_TRAINING)
     lines += training_loss_lines(cells)
     fits = sorted((results / "open_loop").glob("*.json"))
     if fits:
@@ -530,6 +567,7 @@ def write_report(results: Path, output: Path) -> int:
         "python -m lerobot_codig.bench guidance-scale --task door-close-v3   # diagnostic, validation seeds",
         "python -m lerobot_codig.bench fit --task door-close-v3              # diagnostic, training frames",
         "python -m lerobot_codig.bench run --scale cpu --rows mm_x2,codig_px2 --tasks door-open-v3 --seeds 1,2",
+        "python -m lerobot_codig.bench run --scale cpu --rows codig_4x,dit_x2_pt_4x --tasks door-open-v3 --seeds 1,2",
         "python -m lerobot_codig.bench report",
         "```",
         "",

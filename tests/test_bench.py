@@ -333,3 +333,34 @@ def test_a_longer_diagnostic_schedule_trains_only_the_rows_own_network(tmp_path)
     assert bench.ROWS["mm"].training_steps(cpu) == cpu.motion_steps
     with pytest.raises(ValueError, match="steps_factor=2 on a codig_motion row"):
         bench.Row("MM longer", "codig_motion", motion_demos=50, steps_factor=2)
+
+
+def test_report_sets_the_longer_guidance_beside_the_rows_it_explains(tmp_path):
+    """A CoDiG (4x steps) cell gets a line beside CoDiG and DiT x2 Pt. of its seed, and tests against
+    each; DiT x2 Pt. (4x steps), not run, shows as a dash and is tested against nothing."""
+    from lerobot_codig.bench_report import write_report
+
+    results = tmp_path / "results"
+    machine = {"cpu": "test cpu", "cores": 2, "torch": torch.__version__, "python": "3", "cuda": None}
+    rates = {"codig_4x": {1: 40.0}, "codig": {1: 12.0, 2: 22.0}, "dit_x2_pt": {1: 58.0}, "mm": {1: 6.0}}
+    for row, by_seed in rates.items():
+        for seed, rate in by_seed.items():
+            cell = {"task": "door-open-v3", "row": row, "train_seed": seed, "success_rate": rate}
+            cell |= {"episodes": 50, "git_commit": "0123456789abcdef", "machine": machine, "scale": {}}
+            bench.write_json_atomically(bench.cell_file(results, "door-open-v3", row, seed), cell)
+    assert write_report(results, tmp_path / "RESULTS.md") == 0
+    text = (tmp_path / "RESULTS.md").read_text()
+    assert "## Diagnostic: what DiT x2 Pt. gets from" not in text  # none of its diagnostic cells ran
+    section = text.split("## Diagnostic: does the guidance catch up when it trains longer?")[1]
+    section = section.split("\n## ")[0]
+    assert "| task | seed | MM | CoDiG | CoDiG (4x steps) | DiT x2 Pt. | DiT x2 Pt. (4x steps) |" in section
+    assert [line for line in section.splitlines() if line.startswith("| door-open-v3 |")] == [
+        "| door-open-v3 | 1 | 6 | 12 | 40 | 58 | — |"
+    ]
+    tests = [line for line in section.splitlines() if line.startswith("- door-open-v3:")]
+    assert tests == [
+        f"- door-open-v3: CoDiG (4x steps) vs CoDiG: 20/50 vs 6/50 (seed 1; Fisher exact p = "
+        f"{fisher_exact_p(20, 50, 6, 50):.1e}, unadjusted).",
+        f"- door-open-v3: CoDiG (4x steps) vs DiT x2 Pt.: 20/50 vs 29/50 (seed 1; Fisher exact p = "
+        f"{fisher_exact_p(20, 50, 29, 50):.2f}, unadjusted).",
+    ]
