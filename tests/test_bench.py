@@ -15,6 +15,17 @@ from lerobot_codig import bench
 from lerobot_codig.bench_report import fisher_exact_p
 
 
+def write_cells(results, task: str, rates: dict[str, dict[int, float]], **fields) -> None:
+    """Cell files as the runner writes them, with only what the report reads: a success rate per
+    (row, training seed) over 50 episodes, and ``fields`` added to each."""
+    machine = {"cpu": "test cpu", "cores": 2, "torch": torch.__version__, "python": "3", "cuda": None}
+    for row, by_seed in rates.items():
+        for seed, rate in by_seed.items():
+            cell = {"task": task, "row": row, "train_seed": seed, "success_rate": rate, "episodes": 50}
+            cell |= {"git_commit": "0123456789abcdef", "machine": machine, "scale": {"name": "test"}}
+            bench.write_json_atomically(bench.cell_file(results, task, row, seed), cell | fields)
+
+
 @pytest.mark.slow
 def test_one_cell_then_resume_then_report(tmp_path, capsys):
     arguments = [
@@ -136,8 +147,6 @@ def test_guidance_scale_study_on_validation_seeds(tmp_path, capsys):
 
 
 def test_fisher_exact_p_matches_known_values():
-    from lerobot_codig.bench_report import fisher_exact_p
-
     assert fisher_exact_p(3, 50, 0, 50) == pytest.approx(8 / 33)  # 0.2424: 3 of 3 successes in one row
     assert fisher_exact_p(10, 50, 30, 50) == pytest.approx(8.3e-05, rel=0.01)
     assert fisher_exact_p(45, 50, 44, 50) == pytest.approx(1.0)
@@ -166,24 +175,9 @@ def test_report_with_three_training_seeds_shows_spread_and_per_seed_ordering(tmp
     from lerobot_codig.bench_report import write_report
 
     results = tmp_path / "results"
-    machine = {"cpu": "test cpu", "cores": 2, "torch": torch.__version__, "python": "3", "cuda": None}
     rates = {"codig": {1: 60.0, 2: 40.0, 3: 50.0}, "dit": {1: 32.0, 2: 44.0, 3: 30.0}, "mm": {1: 32.0}}
     rates |= {"dit_x2": {1: 38.0}, "diffusion": {1: 38.0}}  # raw p = 0.045 each
-    for row, by_seed in rates.items():
-        for seed, rate in by_seed.items():
-            bench.write_json_atomically(
-                bench.cell_file(results, "drawer-open-v3", row, seed),
-                {
-                    "task": "drawer-open-v3",
-                    "row": row,
-                    "train_seed": seed,
-                    "success_rate": rate,
-                    "episodes": 50,
-                    "git_commit": "0123456789abcdef",
-                    "machine": machine,
-                    "scale": {"name": "test"},
-                },
-            )
+    write_cells(results, "drawer-open-v3", rates)
     report = tmp_path / "RESULTS.md"
     assert write_report(results, report) == 0
     text = report.read_text()
@@ -213,22 +207,10 @@ def test_report_shows_the_loss_at_the_end_of_training(tmp_path):
     from lerobot_codig.bench_report import write_report
 
     results = tmp_path / "results"
-    machine = {"cpu": "test cpu", "cores": 2, "torch": torch.__version__, "python": "3", "cuda": None}
     losses = [0.9, 0.5, 0.3, 0.2, 0.15, 0.12, 0.11, 0.10]  # three quarters in: 0.12
-    for row in ("dit", "codig"):
-        cell = {
-            "task": "door-open-v3",
-            "row": row,
-            "train_seed": 1,
-            "success_rate": 10.0,
-            "episodes": 50,
-            "git_commit": "0123456789abcdef",
-            "machine": machine,
-            "scale": {"name": "test"},
-        }
-        if row == "dit":
-            cell["training_losses"] = {"trained": {"steps": 8, "log_every_steps": 1, "losses": losses}}
-        bench.write_json_atomically(bench.cell_file(results, "door-open-v3", row, 1), cell)
+    trained = {"trained": {"steps": 8, "log_every_steps": 1, "losses": losses}}
+    write_cells(results, "door-open-v3", {"dit": {1: 10.0}}, training_losses=trained)
+    write_cells(results, "door-open-v3", {"codig": {1: 10.0}})
     assert write_report(results, tmp_path / "RESULTS.md") == 0
     text = (tmp_path / "RESULTS.md").read_text()
     section = text.split("## Diagnostic: is training over when the schedule ends?")[1]
@@ -244,14 +226,8 @@ def test_report_sets_the_pretraining_start_point_beside_the_pretrained_dit(tmp_p
     from lerobot_codig.bench_report import write_report
 
     results = tmp_path / "results"
-    machine = {"cpu": "test cpu", "cores": 2, "torch": torch.__version__, "python": "3", "cuda": None}
     rates = {"mm_x2": {2: 30.0}, "codig_px2": {2: 20.0}, "dit_x2_pt": {1: 58.0, 2: 50.0}, "codig": {2: 12.0}}
-    rates |= {"mm": {2: 6.0}}
-    for row, by_seed in rates.items():
-        for seed, rate in by_seed.items():
-            cell = {"task": "door-open-v3", "row": row, "train_seed": seed, "success_rate": rate}
-            cell |= {"episodes": 50, "git_commit": "0123456789abcdef", "machine": machine, "scale": {}}
-            bench.write_json_atomically(bench.cell_file(results, "door-open-v3", row, seed), cell)
+    write_cells(results, "door-open-v3", rates | {"mm": {2: 6.0}})
     assert write_report(results, tmp_path / "RESULTS.md") == 0
     section = (tmp_path / "RESULTS.md").read_text().split("## Diagnostic: what DiT x2 Pt. gets from")[1]
     section = section.split("\n## ")[0]
@@ -341,13 +317,8 @@ def test_report_sets_the_longer_guidance_beside_the_rows_it_explains(tmp_path):
     from lerobot_codig.bench_report import write_report
 
     results = tmp_path / "results"
-    machine = {"cpu": "test cpu", "cores": 2, "torch": torch.__version__, "python": "3", "cuda": None}
     rates = {"codig_4x": {1: 40.0}, "codig": {1: 12.0, 2: 22.0}, "dit_x2_pt": {1: 58.0}, "mm": {1: 6.0}}
-    for row, by_seed in rates.items():
-        for seed, rate in by_seed.items():
-            cell = {"task": "door-open-v3", "row": row, "train_seed": seed, "success_rate": rate}
-            cell |= {"episodes": 50, "git_commit": "0123456789abcdef", "machine": machine, "scale": {}}
-            bench.write_json_atomically(bench.cell_file(results, "door-open-v3", row, seed), cell)
+    write_cells(results, "door-open-v3", rates)
     assert write_report(results, tmp_path / "RESULTS.md") == 0
     text = (tmp_path / "RESULTS.md").read_text()
     assert "## Diagnostic: what DiT x2 Pt. gets from" not in text  # none of its diagnostic cells ran
