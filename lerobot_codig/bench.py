@@ -153,8 +153,10 @@ ROWS: dict[str, Row] = {
     "codig_px2": Row("CoDiG (x2 prior)", "codig_guidance", visual_demos=10, motion_demos=50, prior_size="x2"),
     # Diagnostic: CoDiG's and DiT x2 Pt.'s visual stage trained for four times the steps, on the same
     # priors, to tell whether DiT x2 Pt.'s lead on door-open is the zero-initialized guidance's slower
-    # start (it would close) or a limit of training a guidance beside a frozen prior (it would not).
+    # start (it would close) or a limit of training a guidance beside a frozen prior (it would not);
+    # and DiT for as long, so that CoDiG's longer guidance is also set against Table 1's baseline.
     "codig_4x": Row("CoDiG (4x steps)", "codig_guidance", visual_demos=10, motion_demos=50, steps_factor=4),
+    "dit_4x": Row("DiT (4x steps)", "codig_dit", visual_demos=10, steps_factor=4),
     "dit_x2_pt_4x": Row(
         "DiT x2 Pt. (4x steps)",
         "codig_dit",

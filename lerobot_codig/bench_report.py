@@ -364,17 +364,20 @@ LONGER_TRAINING = Diagnostic(
     explanation=(
         "Success (%) per training seed. The 4x rows train their visual stage for four times the steps of every "
         "other row (the cosine schedule stretched to match), on the same cached priors: CoDiG's guidance beside "
-        "its frozen 50-motion prior, and DiT x2 Pt.'s fine-tuning of its 50-motion x2 prior. If DiT x2 Pt.'s lead "
-        "is the zero-initialized guidance's slower start, CoDiG (4x steps) closes it. "
-        "Rows `codig_4x` and `dit_x2_pt_4x` of `python -m lerobot_codig.bench run`; these cells exceed the "
-        "20-minute CPU budget, which is why they are a diagnostic and not the preset."
+        "its frozen 50-motion prior, DiT x2 Pt.'s fine-tuning of its 50-motion x2 prior, and DiT from scratch. "
+        "If DiT x2 Pt.'s lead is the zero-initialized guidance's slower start, CoDiG (4x steps) closes it; "
+        "DiT (4x steps) and DiT x2 Pt. (4x steps) say whether the longer schedule helps CoDiG more than its baselines. "
+        "Rows `codig_4x`, `dit_4x` and `dit_x2_pt_4x` of `python -m lerobot_codig.bench run`; these cells exceed "
+        "the 20-minute CPU budget, which is why they are a diagnostic and not the preset."
     ),
-    columns=("mm", "codig", "codig_4x", "dit_x2_pt", "dit_x2_pt_4x"),
-    diagnostic_rows=("codig_4x", "dit_x2_pt_4x"),
+    columns=("mm", "dit", "codig", "dit_x2_pt", "dit_4x", "codig_4x", "dit_x2_pt_4x"),
+    diagnostic_rows=("dit_4x", "codig_4x", "dit_x2_pt_4x"),
     comparisons=(
         ("codig_4x", "codig"),
         ("codig_4x", "dit_x2_pt"),
+        ("codig_4x", "dit_4x"),
         ("codig_4x", "dit_x2_pt_4x"),
+        ("dit_4x", "dit"),
         ("dit_x2_pt_4x", "dit_x2_pt"),
     ),
 )
@@ -567,7 +570,7 @@ def write_report(results: Path, output: Path) -> int:
         "python -m lerobot_codig.bench guidance-scale --task door-close-v3   # diagnostic, validation seeds",
         "python -m lerobot_codig.bench fit --task door-close-v3              # diagnostic, training frames",
         "python -m lerobot_codig.bench run --scale cpu --rows mm_x2,codig_px2 --tasks door-open-v3 --seeds 1,2",
-        "python -m lerobot_codig.bench run --scale cpu --rows codig_4x,dit_x2_pt_4x --tasks door-open-v3 --seeds 1,2",
+        "python -m lerobot_codig.bench run --scale cpu --rows codig_4x,dit_x2_pt_4x,dit_4x --tasks door-open-v3",
         "python -m lerobot_codig.bench report",
         "```",
         "",

@@ -294,10 +294,11 @@ def test_logged_losses_reads_lerobot_train_logs_between_progress_bars(tmp_path):
 
 
 def test_a_longer_diagnostic_schedule_trains_only_the_rows_own_network(tmp_path):
-    """CoDiG (4x steps) and DiT x2 Pt. (4x steps) train their visual stage for four times the CPU
-    scale's steps, on the very priors CoDiG and DiT x2 Pt. use, and a longer prior is refused."""
+    """CoDiG (4x steps), DiT x2 Pt. (4x steps) and DiT (4x steps) train their visual stage for four
+    times the CPU scale's steps, on the very priors CoDiG and DiT x2 Pt. use (DiT has none), and a
+    longer prior is refused."""
     cpu = bench.SCALES["cpu"]
-    for long, usual in (("codig_4x", "codig"), ("dit_x2_pt_4x", "dit_x2_pt")):
+    for long, usual in (("codig_4x", "codig"), ("dit_x2_pt_4x", "dit_x2_pt"), ("dit_4x", "dit")):
         long_row, usual_row = bench.ROWS[long], bench.ROWS[usual]
         assert long_row.training_steps(cpu) == 4 * usual_row.training_steps(cpu) == 4 * cpu.steps
         assert bench.prior_dir(tmp_path, "t", 1, long_row.motion_demos, long_row.prior_network_size) == (
@@ -324,9 +325,10 @@ def test_report_sets_the_longer_guidance_beside_the_rows_it_explains(tmp_path):
     assert "## Diagnostic: what DiT x2 Pt. gets from" not in text  # none of its diagnostic cells ran
     section = text.split("## Diagnostic: does the guidance catch up when it trains longer?")[1]
     section = section.split("\n## ")[0]
-    assert "| task | seed | MM | CoDiG | CoDiG (4x steps) | DiT x2 Pt. | DiT x2 Pt. (4x steps) |" in section
+    header = "| task | seed | MM | DiT | CoDiG | DiT x2 Pt. | DiT (4x steps) | CoDiG (4x steps) | DiT x2 Pt. (4x steps) |"
+    assert header in section
     assert [line for line in section.splitlines() if line.startswith("| door-open-v3 |")] == [
-        "| door-open-v3 | 1 | 6 | 12 | 40 | 58 | — |"
+        "| door-open-v3 | 1 | 6 | — | 12 | 58 | — | 40 | — |"
     ]
     tests = [line for line in section.splitlines() if line.startswith("- door-open-v3:")]
     assert tests == [
