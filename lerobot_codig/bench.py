@@ -436,7 +436,7 @@ def training_losses(work: Path, task: str, seed: int, row_name: str, scale: Scal
 
     prior = prior_dir(work, task, seed, row.motion_demos, row.prior_network_size)
     if row.policy_type == "codig_motion":
-        return {"trained": run_losses(prior, scale.motion_steps)}
+        return {"trained": run_losses(prior, row.training_steps(scale))}
     trained = cell_run_dir(work, task, seed, row_name) / "train"
     losses = {"trained": run_losses(trained, row.training_steps(scale))}
     if row.uses_prior:

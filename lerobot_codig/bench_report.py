@@ -334,8 +334,12 @@ class Diagnostic:
     title: str
     explanation: str
     columns: tuple[str, ...]  # rows, in table order
-    diagnostic_rows: tuple[str, ...]  # the columns whose cells give a (task, seed) its line
     comparisons: tuple[tuple[str, str], ...]  # (row, the row it is tested against)
+
+    @property
+    def diagnostic_rows(self) -> tuple[str, ...]:
+        """The columns in neither of the paper's tables: a (task, seed) with a cell of one gets a line."""
+        return tuple(row for row in self.columns if row not in TABLE1_ROWS + TABLE2_ROWS)
 
 
 PRETRAINING = Diagnostic(
@@ -348,7 +352,6 @@ PRETRAINING = Diagnostic(
         "Rows `mm_x2` and `codig_px2` of `python -m lerobot_codig.bench run`."
     ),
     columns=("mm", "codig", "mm_x2", "codig_px2", "dit_x2", "dit_x2_pt"),
-    diagnostic_rows=("mm_x2", "codig_px2"),
     # Does CoDiG on the larger prior close DiT x2 Pt.'s lead, does its guidance add to that prior,
     # and is the larger prior alone better than the tiny one?
     comparisons=(
@@ -371,7 +374,6 @@ LONGER_TRAINING = Diagnostic(
         "the 20-minute CPU budget, which is why they are a diagnostic and not the preset."
     ),
     columns=("mm", "dit", "codig", "dit_x2_pt", "dit_4x", "codig_4x", "dit_x2_pt_4x"),
-    diagnostic_rows=("dit_4x", "codig_4x", "dit_x2_pt_4x"),
     comparisons=(
         ("codig_4x", "codig"),
         ("codig_4x", "dit_x2_pt"),

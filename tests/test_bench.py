@@ -298,13 +298,13 @@ def test_a_longer_diagnostic_schedule_trains_only_the_rows_own_network(tmp_path)
     times the CPU scale's steps, on the very priors CoDiG and DiT x2 Pt. use (DiT has none), and a
     longer prior is refused."""
     cpu = bench.SCALES["cpu"]
+    runner = bench.CellRunner(work=tmp_path, results=tmp_path, scale=cpu)
     for long, usual in (("codig_4x", "codig"), ("dit_x2_pt_4x", "dit_x2_pt"), ("dit_4x", "dit")):
         long_row, usual_row = bench.ROWS[long], bench.ROWS[usual]
         assert long_row.training_steps(cpu) == 4 * usual_row.training_steps(cpu) == 4 * cpu.steps
         assert bench.prior_dir(tmp_path, "t", 1, long_row.motion_demos, long_row.prior_network_size) == (
             bench.prior_dir(tmp_path, "t", 1, usual_row.motion_demos, usual_row.prior_network_size)
         )
-        runner = bench.CellRunner(work=tmp_path, results=tmp_path, scale=cpu)
         differing = set(runner.row_options(long_row)) ^ set(runner.row_options(usual_row))
         assert differing == {"--policy.scheduler_warmup_steps=500", "--policy.scheduler_warmup_steps=150"}
     assert bench.ROWS["mm"].training_steps(cpu) == cpu.motion_steps
