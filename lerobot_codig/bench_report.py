@@ -446,6 +446,26 @@ def diffusion_cost_sentence(results: Path) -> str:
     )
 
 
+def diagnostic_run_commands(cells: dict[tuple[str, str], list[dict]], diagnostics) -> list[str]:
+    """One `bench run` line per set of diagnostic rows run on the same tasks at the same seeds, derived
+    from the cell files so the list cannot fall behind them (the diagnostics are not in the sweep)."""
+    runs: dict[tuple[tuple[str, ...], str], list[str]] = {}  # (tasks, seeds) -> rows
+    for row in dict.fromkeys(row for diagnostic in diagnostics for row in diagnostic.diagnostic_rows):
+        tasks_by_seeds: dict[str, list[str]] = {}
+        for task in TASKS:
+            seeds = ",".join(
+                str(seed) for seed in sorted({cell["train_seed"] for cell in cells.get((task, row), [])})
+            )
+            if seeds:
+                tasks_by_seeds.setdefault(seeds, []).append(task)
+        for seeds, tasks in tasks_by_seeds.items():
+            runs.setdefault((tuple(tasks), seeds), []).append(row)
+    return [
+        f"python -m lerobot_codig.bench run --scale cpu --rows {','.join(rows)} --tasks {','.join(tasks)} --seeds {seeds}"
+        for (tasks, seeds), rows in runs.items()
+    ]
+
+
 def write_report(results: Path, output: Path) -> int:
     cells = load_cells(results)
     every = [cell for group in cells.values() for cell in group]
@@ -571,9 +591,7 @@ def write_report(results: Path, output: Path) -> int:
         "python -m lerobot_codig.bench run --scale cpu --seeds 2,3 # more training seeds",
         "python -m lerobot_codig.bench guidance-scale --task door-close-v3   # diagnostic, validation seeds",
         "python -m lerobot_codig.bench fit --task door-close-v3              # diagnostic, training frames",
-        "python -m lerobot_codig.bench run --scale cpu --rows mm_x2,codig_px2 --tasks door-open-v3 --seeds 1,2",
-        "python -m lerobot_codig.bench run --scale cpu --rows codig_4x --tasks door-open-v3 --seeds 1,2",
-        "python -m lerobot_codig.bench run --scale cpu --rows dit_x2_pt_4x,dit_4x --tasks door-open-v3 --seeds 1",
+        *diagnostic_run_commands(cells, (PRETRAINING, LONGER_TRAINING)),
         "python -m lerobot_codig.bench report",
         "```",
         "",
