@@ -446,7 +446,9 @@ def diffusion_cost_sentence(results: Path) -> str:
     )
 
 
-def diagnostic_run_commands(cells: dict[tuple[str, str], list[dict]], diagnostics) -> list[str]:
+def diagnostic_run_commands(
+    cells: dict[tuple[str, str], list[dict]], diagnostics: tuple[Diagnostic, ...]
+) -> list[str]:
     """One `bench run` line per set of diagnostic rows run on the same tasks at the same seeds, derived
     from the cell files so the list cannot fall behind them (the diagnostics are not in the sweep)."""
     runs: dict[tuple[tuple[str, ...], str], list[str]] = {}  # (tasks, seeds) -> rows
