@@ -131,7 +131,8 @@ def cell_at(cells, task: str, row: str, seed: int) -> dict | None:
 def verdicts(cells) -> list[str]:
     """CoDiG against DiT (the paper's comparison), its own prior (does the guidance help?), and each
     other baseline that has run: the larger DiT, the pretrained one, DiT on 5x the paired demos,
-    LeRobot's; and CoDiG 10(10), whose prior sees no data DiT lacks, against DiT."""
+    LeRobot's; CoDiG 10(10), whose prior sees no data DiT lacks, against DiT; and CoDiG 10(100)
+    against 10(10), the ends of Table 2's scaling claim (more motion-only data helps)."""
     comparisons = (
         ("codig", "CoDiG", "dit", "DiT"),
         ("codig", "CoDiG", "mm", "its prior alone (MM)"),
@@ -140,6 +141,7 @@ def verdicts(cells) -> list[str]:
         ("codig", "CoDiG", "dit_v50", "DiT on 50 visual demos"),
         ("codig", "CoDiG", "diffusion", "LeRobot diffusion"),
         ("codig_m10", "CoDiG 10(10)", "dit", "DiT"),
+        ("codig_m100", "CoDiG 10(100)", "codig_m10", "CoDiG 10(10)"),
     )
     tested = []
     for task in TASKS:

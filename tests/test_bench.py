@@ -201,6 +201,24 @@ def test_report_with_three_training_seeds_shows_spread_and_per_seed_ordering(tmp
     assert (results / "table1.png").stat().st_size > 1000
 
 
+def test_report_tests_table_2s_scaling_claim_between_the_smallest_and_largest_prior(tmp_path):
+    """The paper's Table 2 claim (CoDiG improves with more motion-only demos) gets a verdict of its
+    own: the 100-motion prior's CoDiG against the 10-motion one's, on the seeds both have."""
+    from lerobot_codig.bench_report import write_report
+
+    results = tmp_path / "results"
+    rates = {"codig_m100": {1: 90.0, 2: 80.0, 3: 70.0}, "codig_m10": {1: 60.0, 2: 70.0}}
+    write_cells(results, "door-close-v3", rates)
+    report = tmp_path / "RESULTS.md"
+    assert write_report(results, report) == 0
+    # The only comparison listed, so Holm leaves its p unchanged; seed 3 has no 10(10) cell to pair.
+    assert (
+        "- door-close-v3: CoDiG 10(100) beats CoDiG 10(10): 85/100 vs 65/100 (85% vs 65%; Fisher exact "
+        "p = 1.7e-03, Holm-adjusted 1.7e-03: significant at 5%); CoDiG 10(100) higher on 2 of 2 training "
+        "seeds (seed 1: 90 vs 60, seed 2: 80 vs 70)."
+    ) in report.read_text()
+
+
 def test_report_shows_the_loss_at_the_end_of_training(tmp_path):
     """The last logged loss and its change over the last quarter of the steps; a cell without
     recorded losses shows as missing."""
