@@ -527,7 +527,9 @@ def write_report(results: Path, output: Path) -> int:
         *table(cells, TABLE2_ROWS, TABLE2_LABELS, PAPER_TABLE2),
         "",
         "Motion sets contain the visual demos' own motions plus further expert episodes (seeds 0..N-1), as in the "
-        'paper\'s 10 (+40) and 10 (+90). "DiT 50 visual" answers how many paired demos the motion data is worth.',
+        'paper\'s 10 (+40) and 10 (+90). "DiT 50 visual" answers how many paired demos the motion data is worth. '
+        "The scaling claim itself is tested at its two ends, CoDiG 10(100) against 10(10), in the list of "
+        "comparisons under Table 1 (and within its Holm correction).",
         "",
     ]
     for image in images:
