@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# The CPU sweep of Tables 1-2: the three core Table 1 rows on every task first (easiest task first),
-# then DiT x2 (the rest of Table 1) on every task, then the Table 2 rows, and LeRobot's diffusion last: its ResNet-18 trunk makes a cell several
-# times costlier on 2 cores than any other row's. Resumable: finished cells are skipped.
+# The CPU sweep of Tables 1-2: the three core Table 1 rows on every task first,
+# then DiT x2 (the rest of Table 1) on every task, then the Table 2 rows, and LeRobot's diffusion
+# last: its ResNet-18 trunk makes a cell several times costlier on 2 cores than any other row's.
+# Resumable: finished cells are skipped.
 # Run it from a clean checkout (e.g. `git worktree add --detach ../sweep HEAD`) so that editing this
 # one does not change the code a running sweep imports.
 #   nohup bash scripts/bench_sweep.sh [extra bench-run options, e.g. --seeds 2,3] > sweep.log 2>&1 &
@@ -10,7 +11,8 @@ cd "$(dirname "$0")/.."
 export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 PYTHON="${PYTHON:-.venv/bin/python}"
 "$PYTHON" -m lerobot_codig.bench run --scale cpu "$@" \
-  --tasks drawer-close-v3,door-close-v3,door-open-v3,drawer-open-v3,basketball-v3 --rows mm,codig,dit
+  --tasks drawer-close-v3,door-close-v3,box-close-v3,door-open-v3,drawer-open-v3,basketball-v3 \
+  --rows mm,codig,dit
 "$PYTHON" -m lerobot_codig.bench run --scale cpu "$@" \
   --tasks drawer-close-v3,door-close-v3,box-close-v3,door-open-v3,drawer-open-v3,basketball-v3 --rows dit_x2
 "$PYTHON" -m lerobot_codig.bench run --scale cpu "$@" \
