@@ -10,13 +10,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 PYTHON="${PYTHON:-.venv/bin/python}"
-"$PYTHON" -m lerobot_codig.bench run --scale cpu "$@" \
-  --tasks drawer-close-v3,door-close-v3,box-close-v3,door-open-v3,drawer-open-v3,basketball-v3 \
-  --rows mm,codig,dit
-"$PYTHON" -m lerobot_codig.bench run --scale cpu "$@" \
-  --tasks drawer-close-v3,door-close-v3,box-close-v3,door-open-v3,drawer-open-v3,basketball-v3 --rows dit_x2
-"$PYTHON" -m lerobot_codig.bench run --scale cpu "$@" \
-  --tasks drawer-close-v3,door-close-v3,box-close-v3,door-open-v3,drawer-open-v3,basketball-v3 \
-  --rows codig_m100,dit_x2_pt,codig_m10,dit_v50
-"$PYTHON" -m lerobot_codig.bench run --scale cpu "$@" \
-  --tasks drawer-close-v3,door-close-v3,box-close-v3,door-open-v3,drawer-open-v3,basketball-v3 --rows diffusion
+# No --tasks: every stage runs on bench.TASKS (the default), so no stage can miss a task.
+"$PYTHON" -m lerobot_codig.bench run --scale cpu "$@" --rows mm,codig,dit
+"$PYTHON" -m lerobot_codig.bench run --scale cpu "$@" --rows dit_x2
+"$PYTHON" -m lerobot_codig.bench run --scale cpu "$@" --rows codig_m100,dit_x2_pt,codig_m10,dit_v50
+"$PYTHON" -m lerobot_codig.bench run --scale cpu "$@" --rows diffusion
