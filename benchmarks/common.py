@@ -226,7 +226,7 @@ class Workspace:
     def prior(self, preset: str, device: str) -> Path:
         """An (untrained) ``codig_motion`` checkpoint of the preset, written as lerobot-train writes it."""
         if preset not in self.priors:
-            from lerobot_codig.policies import CoDiGMotionConfig
+            from lerobot_policy_codig import CoDiGMotionConfig
 
             config = CoDiGMotionConfig(device=device, push_to_hub=False, dit_preset=preset)
             policy, pre, post, _ = build_policy(config, self.motion, "local/bench_motion")
@@ -263,8 +263,8 @@ def count_parameters(module: torch.nn.Module, trainable_only: bool = False) -> i
 
 
 def _denoiser_parameters(preset: str, camera: bool, **overrides) -> int:
-    from lerobot_codig.policies import CoDiGDiTConfig, CoDiGMotionConfig
-    from lerobot_codig.policies.common.modeling_common import build_denoiser
+    from lerobot_policy_codig import CoDiGDiTConfig, CoDiGMotionConfig
+    from lerobot_policy_codig.common.modeling_common import build_denoiser
 
     config = (CoDiGDiTConfig if camera else CoDiGMotionConfig)(device="cpu", dit_preset=preset, **overrides)
     config.input_features = {"observation.state": PolicyFeature(FeatureType.STATE, (STATE_DIM,))}
@@ -309,7 +309,7 @@ class Candidate:
 
 def candidates(preset: str, device: str, vision_backbone: str = "conv") -> dict[str, Candidate]:
     """Policies compared, for one DiT preset and one vision backbone ("conv" or "resnet18")."""
-    from lerobot_codig.policies import CoDiGConfig, CoDiGDiTConfig, CoDiGMotionConfig
+    from lerobot_policy_codig import CoDiGConfig, CoDiGDiTConfig, CoDiGMotionConfig
 
     common = {"device": device, "push_to_hub": False, "dit_preset": preset}
     vision = {} if vision_backbone == "conv" else {"vision_backbone": vision_backbone}

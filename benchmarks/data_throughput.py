@@ -49,7 +49,7 @@ class Runner:
     def __init__(self, workspace: Workspace, source: str, batch_size: int, num_workers: int, device: str):
         from lerobot.datasets import EpisodeAwareSampler
 
-        from lerobot_codig.policies import CoDiGMotionConfig
+        from lerobot_policy_codig import CoDiGMotionConfig
 
         folder, repo_id = SOURCES[source]
         config = CoDiGMotionConfig(device=device, push_to_hub=False)

@@ -41,7 +41,7 @@ from benchmarks.common import (  # noqa: E402
 from lerobot_codig.networks.dit import ActionDiT  # noqa: E402
 from lerobot_codig.networks.observation_encoder import ObservationEncoder  # noqa: E402
 from lerobot_codig.networks.stacked import StackedActionDiT  # noqa: E402
-from lerobot_codig.policies.common.modeling_common import make_noise_scheduler  # noqa: E402
+from lerobot_policy_codig.common.modeling_common import make_noise_scheduler  # noqa: E402
 
 SAMPLERS = {"ddpm_100": ("DDPM", None), "ddim_10": ("DDIM", 10)}
 NAMES = [

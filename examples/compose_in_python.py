@@ -11,7 +11,7 @@ import sys
 import torch
 from lerobot.policies.factory import make_pre_post_processors
 
-from lerobot_codig.policies.codig_guidance.modeling_codig_guidance import CoDiGPolicy
+from lerobot_policy_codig.codig_guidance.modeling_codig_guidance import CoDiGPolicy
 
 checkpoint = sys.argv[1]
 policy = CoDiGPolicy.from_pretrained(checkpoint)  # works offline, without the prior's folder

@@ -619,7 +619,7 @@ def open_loop_fit(args: argparse.Namespace) -> int:
     from lerobot.datasets import LeRobotDataset, resolve_delta_timestamps
     from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
-    import lerobot_codig  # noqa: F401  (registers the policy types)
+    import lerobot_policy_codig  # noqa: F401  (registers the policy types)
 
     work, scale = args.work.resolve(), SCALES[args.scale]
     visual = work / "data" / args.task / "visual10"

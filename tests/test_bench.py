@@ -11,6 +11,7 @@ from lerobot.configs import PreTrainedConfig
 from lerobot.datasets import LeRobotDataset, resolve_delta_timestamps
 from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
+import lerobot_policy_codig  # noqa: F401  (registers the policy types)
 from lerobot_codig import bench
 from lerobot_codig.bench_report import fisher_exact_p
 

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import json
+import tomllib
 from pathlib import Path
 
 import draccus
 import pytest
 from lerobot.configs.train import TrainPipelineConfig
 
-import lerobot_codig  # noqa: F401  (registers the policy types, as LeRobot's plugin discovery does)
+import lerobot_policy_codig  # noqa: F401  (registers the policy types, as LeRobot's plugin discovery does)
 from tests.lerobot_helpers import run_cli, write_dataset
 
 CONFIGS = sorted((Path(__file__).parents[1] / "configs").glob("*.json"))
@@ -54,3 +55,18 @@ def test_motion_config_trains_with_lerobot_train(tmp_path):
     )
     saved = json.loads((tmp_path / "out/checkpoints/last/pretrained_model/config.json").read_text())
     assert saved["type"] == "codig_motion" and saved["horizon"] == 16 and saved["n_action_steps"] == 8
+
+
+def test_pyproject_installs_every_package_folder():
+    """`policies/` is installed as `lerobot_policy_codig` through an explicit package list, so a new
+    sub-package left out of it would import in a source checkout yet be missing from a wheel."""
+    root = Path(__file__).parents[1]
+    setuptools_table = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
+    folders = setuptools_table["package-dir"]
+    on_disk = {
+        ".".join((name, *init.parent.relative_to(root / folder).parts))
+        for name, folder in folders.items()
+        for init in (root / folder).rglob("__init__.py")
+    }
+    assert folders == {"lerobot_codig": "lerobot_codig", "lerobot_policy_codig": "policies"}
+    assert sorted(setuptools_table["packages"]) == sorted(on_disk), "update [tool.setuptools] packages"

@@ -10,8 +10,8 @@ from lerobot_codig.composition import ComposedDenoiser, composition_terms
 from lerobot_codig.networks.denoiser import ConditionalDenoiser
 from lerobot_codig.networks.observation_encoder import ObservationEncoder
 from lerobot_codig.networks.stacked import StackedActionDiT, StackedDenoiser, can_stack
-from lerobot_codig.policies import CoDiGDiTConfig, CoDiGMotionConfig
-from lerobot_codig.policies.common.modeling_common import build_denoiser
+from lerobot_policy_codig import CoDiGDiTConfig, CoDiGMotionConfig
+from lerobot_policy_codig.common.modeling_common import build_denoiser
 from tests.lerobot_helpers import build, load_for_policy, save_checkpoint, train_steps, write_dataset
 from tests.test_policies import SMALL, chunk, guidance_config, sample_batch
 
@@ -65,7 +65,7 @@ def test_stacked_sampling_equals_network_by_network(policies, name, sampler, mon
     policy = entry["policy"]
     monkeypatch.setattr(policy.config, "noise_scheduler_type", sampler[0])
     monkeypatch.setattr(policy.config, "num_inference_steps", sampler[1])
-    from lerobot_codig.policies.common.modeling_common import make_noise_scheduler
+    from lerobot_policy_codig.common.modeling_common import make_noise_scheduler
 
     monkeypatch.setattr(policy, "noise_scheduler", make_noise_scheduler(policy.config))
     batch = sample_batch(entry["dataset"], entry["preprocessor"])

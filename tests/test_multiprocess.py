@@ -18,7 +18,7 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from lerobot_codig.policies import CoDiGMotionConfig
+from lerobot_policy_codig import CoDiGMotionConfig
 from tests.lerobot_helpers import (
     OFFLINE_ENV,
     VENV_BIN,
@@ -58,7 +58,7 @@ DDP_PROBE = r"""
 import json, sys, tempfile, time
 sys.path.insert(0, sys.argv[1])
 import torch, torch.distributed as dist
-from lerobot_codig.policies import CoDiGConfig, CoDiGMotionConfig
+from lerobot_policy_codig import CoDiGConfig, CoDiGMotionConfig
 from tests.lerobot_helpers import build, load_for_policy
 from tests.test_policies import SMALL
 

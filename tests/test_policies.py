@@ -15,10 +15,10 @@ from lerobot.policies.factory import make_pre_post_processors
 from lerobot.processor import NormalizerProcessorStep
 from safetensors.torch import load_file
 
-from lerobot_codig.policies import CoDiGConfig, CoDiGDiTConfig, CoDiGMotionConfig
-from lerobot_codig.policies.codig_dit.modeling_codig_dit import CoDiGDiTPolicy
-from lerobot_codig.policies.codig_guidance.modeling_codig_guidance import CoDiGPolicy
-from lerobot_codig.policies.codig_motion.modeling_codig_motion import CoDiGMotionPolicy
+from lerobot_policy_codig import CoDiGConfig, CoDiGDiTConfig, CoDiGMotionConfig
+from lerobot_policy_codig.codig_dit.modeling_codig_dit import CoDiGDiTPolicy
+from lerobot_policy_codig.codig_guidance.modeling_codig_guidance import CoDiGPolicy
+from lerobot_policy_codig.codig_motion.modeling_codig_motion import CoDiGMotionPolicy
 from tests.lerobot_helpers import (
     build,
     load_for_policy,

@@ -17,12 +17,12 @@ from lerobot.utils.random_utils import set_seed
 from safetensors.torch import load_file, save_file
 
 from lerobot_codig.envs.metaworld_fast import MetaworldFastConfig
-from lerobot_codig.policies import CoDiGDiTConfig, CoDiGMotionConfig
-from lerobot_codig.policies.codig_dit.modeling_codig_dit import CoDiGDiTPolicy
-from lerobot_codig.policies.codig_guidance.modeling_codig_guidance import CoDiGPolicy
-from lerobot_codig.policies.codig_motion.modeling_codig_motion import CoDiGMotionPolicy
-from lerobot_codig.policies.common.checkpoints import CheckpointNotCachedError, CorruptCheckpointError
-from lerobot_codig.policies.common.modeling_common import FeatureMismatchError, NonFiniteLossError
+from lerobot_policy_codig import CoDiGDiTConfig, CoDiGMotionConfig
+from lerobot_policy_codig.codig_dit.modeling_codig_dit import CoDiGDiTPolicy
+from lerobot_policy_codig.codig_guidance.modeling_codig_guidance import CoDiGPolicy
+from lerobot_policy_codig.codig_motion.modeling_codig_motion import CoDiGMotionPolicy
+from lerobot_policy_codig.common.checkpoints import CheckpointNotCachedError, CorruptCheckpointError
+from lerobot_policy_codig.common.modeling_common import FeatureMismatchError, NonFiniteLossError
 from tests.lerobot_helpers import (
     OFFLINE_ENV,
     VENV_BIN,

@@ -8,7 +8,7 @@ from typing import Any
 import torch
 from lerobot.processor import PolicyAction, PolicyProcessorPipeline, make_default_pre_post_processors
 
-from lerobot_codig.policies.codig_motion.configuration_codig_motion import CoDiGMotionConfig
+from lerobot_policy_codig.codig_motion.configuration_codig_motion import CoDiGMotionConfig
 
 
 def make_codig_motion_pre_post_processors(

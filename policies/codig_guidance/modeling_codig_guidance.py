@@ -10,8 +10,8 @@ from lerobot.configs import FeatureType, PreTrainedConfig
 from torch import Tensor, nn
 
 from lerobot_codig.composition import ComposedDenoiser, residual_guidance_loss
-from lerobot_codig.policies.codig_guidance.configuration_codig_guidance import CoDiGConfig
-from lerobot_codig.policies.common.checkpoints import (
+from lerobot_policy_codig.codig_guidance.configuration_codig_guidance import CoDiGConfig
+from lerobot_policy_codig.common.checkpoints import (
     decode_config,
     encode_config,
     load_checkpoint_config,
@@ -19,8 +19,8 @@ from lerobot_codig.policies.common.checkpoints import (
     resolve_checkpoint,
     strip_prefix,
 )
-from lerobot_codig.policies.common.configuration_common import DIFFUSION_PROCESS_FIELDS, CoDiGBaseConfig
-from lerobot_codig.policies.common.modeling_common import CoDiGPolicyBase, build_denoiser
+from lerobot_policy_codig.common.configuration_common import DIFFUSION_PROCESS_FIELDS, CoDiGBaseConfig
+from lerobot_policy_codig.common.modeling_common import CoDiGPolicyBase, build_denoiser
 
 PRIOR_TYPES = ("codig_motion", "codig_guidance")
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 from typing import Any
 
 from lerobot_codig.networks.denoiser import ConditionalDenoiser
-from lerobot_codig.policies.codig_motion.configuration_codig_motion import CoDiGMotionConfig
-from lerobot_codig.policies.common.modeling_common import CoDiGPolicyBase, build_denoiser
+from lerobot_policy_codig.codig_motion.configuration_codig_motion import CoDiGMotionConfig
+from lerobot_policy_codig.common.modeling_common import CoDiGPolicyBase, build_denoiser
 
 
 class CoDiGMotionPolicy(CoDiGPolicyBase):

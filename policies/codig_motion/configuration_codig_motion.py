@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from lerobot.configs import PreTrainedConfig
 from lerobot.utils.constants import OBS_STATE
 
-from lerobot_codig.policies.common.configuration_common import CoDiGBaseConfig
+from lerobot_policy_codig.common.configuration_common import CoDiGBaseConfig
 
 
 @PreTrainedConfig.register_subclass("codig_motion")

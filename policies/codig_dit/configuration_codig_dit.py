@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from lerobot.configs import PreTrainedConfig
 
-from lerobot_codig.policies.common.configuration_common import CoDiGBaseConfig
+from lerobot_policy_codig.common.configuration_common import CoDiGBaseConfig
 
 
 @PreTrainedConfig.register_subclass("codig_dit")

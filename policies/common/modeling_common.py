@@ -32,7 +32,7 @@ from lerobot_codig.networks.denoiser import ConditionalDenoiser
 from lerobot_codig.networks.dit import ActionDiT
 from lerobot_codig.networks.observation_encoder import ObservationEncoder
 from lerobot_codig.networks.stacked import StackedDenoiser, can_stack
-from lerobot_codig.policies.common.checkpoints import (
+from lerobot_policy_codig.common.checkpoints import (
     CheckpointNotCachedError,
     CorruptCheckpointError,
     non_finite_tensors,
@@ -40,7 +40,7 @@ from lerobot_codig.policies.common.checkpoints import (
     saved_features,
     unreadable_weights_message,
 )
-from lerobot_codig.policies.common.configuration_common import CoDiGBaseConfig
+from lerobot_policy_codig.common.configuration_common import CoDiGBaseConfig
 
 # A policy buffer (saved in model.safetensors) counting the optimizer steps trained so far.
 TRAINING_STEP_KEY = "training_step"

@@ -7,15 +7,15 @@ from typing import Any
 import torch
 
 from lerobot_codig.networks.denoiser import ConditionalDenoiser
-from lerobot_codig.policies.codig_dit.configuration_codig_dit import CoDiGDiTConfig
-from lerobot_codig.policies.common.checkpoints import (
+from lerobot_policy_codig.codig_dit.configuration_codig_dit import CoDiGDiTConfig
+from lerobot_policy_codig.common.checkpoints import (
     load_checkpoint_config,
     load_checkpoint_weights,
     resolve_checkpoint,
     strip_prefix,
 )
-from lerobot_codig.policies.common.configuration_common import DIFFUSION_PROCESS_FIELDS
-from lerobot_codig.policies.common.modeling_common import CoDiGPolicyBase, build_denoiser
+from lerobot_policy_codig.common.configuration_common import DIFFUSION_PROCESS_FIELDS
+from lerobot_policy_codig.common.modeling_common import CoDiGPolicyBase, build_denoiser
 
 # The first layer that reads the observation encoding; its input columns are ordered as the
 # ObservationEncoder concatenates them: state first, then environment state, then cameras.

@@ -14,8 +14,8 @@ from typing import Any
 import torch
 from lerobot.processor import PolicyAction, PolicyProcessorPipeline, make_default_pre_post_processors
 
-from lerobot_codig.policies.codig_guidance.configuration_codig_guidance import CoDiGConfig
-from lerobot_codig.policies.common.checkpoints import (
+from lerobot_policy_codig.codig_guidance.configuration_codig_guidance import CoDiGConfig
+from lerobot_policy_codig.common.checkpoints import (
     decode_config,
     load_checkpoint_statistics,
     resolve_checkpoint,

@@ -12,8 +12,8 @@ import torch
 from lerobot.processor import PolicyAction, PolicyProcessorPipeline, make_default_pre_post_processors
 from lerobot.utils.constants import ACTION, OBS_STATE
 
-from lerobot_codig.policies.codig_dit.configuration_codig_dit import CoDiGDiTConfig
-from lerobot_codig.policies.common.checkpoints import load_checkpoint_statistics, resolve_checkpoint
+from lerobot_policy_codig.codig_dit.configuration_codig_dit import CoDiGDiTConfig
+from lerobot_policy_codig.common.checkpoints import load_checkpoint_statistics, resolve_checkpoint
 
 
 def make_codig_dit_pre_post_processors(

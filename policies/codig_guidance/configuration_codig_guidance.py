@@ -7,7 +7,7 @@ from typing import Any
 
 from lerobot.configs import PreTrainedConfig
 
-from lerobot_codig.policies.common.configuration_common import CoDiGBaseConfig
+from lerobot_policy_codig.common.configuration_common import CoDiGBaseConfig
 
 
 @PreTrainedConfig.register_subclass("codig_guidance")
