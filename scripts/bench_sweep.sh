@@ -8,8 +8,12 @@
 #   nohup bash scripts/bench_sweep.sh [extra bench-run options, e.g. --seeds 2,3] > sweep.log 2>&1 &
 set -euo pipefail
 cd "$(dirname "$0")/.."
-export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
-PYTHON="${PYTHON:-.venv/bin/python}"
+# The checkout's own venv (set up on first use, as scripts/test.sh does): its editable install is
+# what lerobot-train and lerobot-eval import, `lerobot_codig` and `policies/` (as
+# lerobot_policy_codig) both from this checkout. PYTHONPATH could not do that: `policies/` only
+# gets its import name from the install.
+source scripts/setup_env.sh
+PYTHON="$CODIG_PYTHON"
 # No --tasks: every stage runs on bench.TASKS (the default), so no stage can miss a task.
 "$PYTHON" -m lerobot_codig.bench run --scale cpu "$@" --rows mm,codig,dit
 "$PYTHON" -m lerobot_codig.bench run --scale cpu "$@" --rows dit_x2
