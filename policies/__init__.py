@@ -8,7 +8,7 @@ this import name). LeRobot imports every installed distribution whose name start
   Importing the configuration modules registers the types; LeRobot imports the matching
   ``modeling_*`` and ``processor_*`` modules by its naming convention when it needs them;
 - the env types of :mod:`lerobot_codig.envs` (``metaworld_fast``, ``franka_kitchen``), by importing
-  :mod:`lerobot_codig`, the LeRobot-independent core these adapters are built on.
+  :mod:`lerobot_codig`, the core (maths, networks, data tools, env types) these types build on.
 """
 
 import lerobot_codig  # noqa: F401  (registers the env types)
