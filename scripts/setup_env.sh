@@ -51,7 +51,8 @@ ensure_venv() {
   echo "[setup] installing lerobot-codig and its dependencies into $CODIG_VENV (first time: a few minutes)"
   # (this machine's pip config lists local indexes that may be absent: hide only those warnings)
   "$CODIG_VENV/bin/python" -m pip install -q -e "$CODIG_ROOT[test]" 2> >(grep -v '^WARNING: Location' >&2)
-  "$CODIG_VENV/bin/python" -c 'import lerobot_codig' # fails loudly if the install did not work
+  # Fails loudly if the install did not work (both import names: policies/ is mapped by the install).
+  "$CODIG_VENV/bin/python" -c 'import lerobot_codig, lerobot_policy_codig'
   echo "$wanted" > "$stamp"
 }
 
