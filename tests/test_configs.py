@@ -59,7 +59,7 @@ def test_motion_config_trains_with_lerobot_train(tmp_path):
 
 def test_pyproject_installs_every_package_folder():
     """`policies/` is installed as `lerobot_policy_codig` through an explicit package list, so a new
-    sub-package left out of it would import in a source checkout yet be missing from a wheel."""
+    sub-package left out of it would still import in the editable install yet be missing from a wheel."""
     root = Path(__file__).parents[1]
     setuptools_table = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
     folders = setuptools_table["package-dir"]
