@@ -10,7 +10,8 @@ A *cell* is (task, row, training seed). Running one:
 3. trains the row's policy with ``lerobot-train``;
 4. evaluates with ``lerobot-eval --env.type=metaworld_fast`` on the held-out seeds 1000..1049;
 5. writes ``<results>/cells/<task>__<row>__seed<k>.json``: task, row, seeds, data counts,
-   training steps, success rate, episodes, wall times, git commit, machine, the exact commands.
+   training steps, success rate, episodes, wall times, git commit, machine, the exact commands,
+   and, for each cached dataset or prior it reused, the command that made it.
 
 Cells whose JSON exists are skipped, so an interrupted sweep resumes where it stopped.
 ``python -m lerobot_codig.bench report`` turns the JSON files into RESULTS.md and plots.
@@ -222,6 +223,8 @@ class CellRunner:
 
     def run(self, command: list[str], log: Path) -> float:
         log.parent.mkdir(parents=True, exist_ok=True)
+        record = command_record(log)
+        record.unlink(missing_ok=True)  # a failed rerun must not leave the last success's command
         self.commands.append(" ".join(command))
         print(f"    $ {' '.join(command)}", flush=True)
         started = time.time()
@@ -233,47 +236,62 @@ class CellRunner:
             raise RuntimeError(
                 f"failed ({process.returncode}): {' '.join(command)}\n{log.read_text()[-3000:]}"
             )
+        record.write_text(" ".join(command) + "\n")
         return time.time() - started
+
+    def check_cached(self, command: list[str], log: Path, artifact: Path) -> None:
+        """Refuse a cached artifact that another command made (other options, an older runner):
+        reusing it would mix two protocols in one table without a trace."""
+        record = command_record(log)
+        if record.exists() and not same_command(recorded := record.read_text().strip(), " ".join(command)):
+            raise RuntimeError(
+                f"{artifact} is cached, but it was made by\n  {recorded}\n(recorded in {record}), "
+                f"while this cell would make it with\n  {' '.join(command)}\n"
+                f"Delete {artifact} and {record} to rebuild it, or pass another --work."
+            )
 
     # --- artifacts shared between cells ---------------------------------------------------------
     def dataset(self, task: str, mode: str, episodes: int) -> Path:
-        root = self.work / "data" / task / f"{mode}{episodes}"
-        if not (root / "meta" / "info.json").exists():
-            self.run(
-                [
-                    bin_path("codig-collect-metaworld"),
-                    f"--task={task}",
-                    f"--mode={mode}",
-                    f"--episodes={episodes}",
-                    "--seed-start=0",
-                    f"--image-size={self.scale.image_size}",
-                    "--only-successful",
-                    f"--root={root}",
-                    f"--repo-id=local/{task}_{mode}{episodes}",
-                    "--overwrite",
-                    "--quiet",
-                ],
-                self.work / "logs" / f"collect_{task}_{mode}{episodes}.log",
-            )
+        root = dataset_dir(self.work, task, mode, episodes)
+        command = [
+            bin_path("codig-collect-metaworld"),
+            f"--task={task}",
+            f"--mode={mode}",
+            f"--episodes={episodes}",
+            "--seed-start=0",
+            f"--image-size={self.scale.image_size}",
+            "--only-successful",
+            f"--root={root}",
+            f"--repo-id=local/{task}_{mode}{episodes}",
+            "--overwrite",
+            "--quiet",
+        ]
+        log = collect_log(self.work, task, mode, episodes)
+        if (root / "meta" / "info.json").exists():
+            self.check_cached(command, log, root)
+        else:
+            self.run(command, log)
         return root
 
     def train(
         self, policy_type: str, dataset: Path, output: Path, seed: int, steps: int, extra: list[str]
     ) -> Path:
         final = last_checkpoint(output)
-        if not (final / "model.safetensors").exists():
+        command = lerobot_train_command(
+            policy_type,
+            dataset,
+            output,
+            steps=steps,
+            batch_size=self.scale.batch_size,
+            log_freq=log_every(steps),
+            seed=seed,
+            device=self.device,
+            extra=extra,
+        )
+        if (final / "model.safetensors").exists():
+            self.check_cached(command, training_log(output), output)
+        else:
             shutil.rmtree(output, ignore_errors=True)
-            command = lerobot_train_command(
-                policy_type,
-                dataset,
-                output,
-                steps=steps,
-                batch_size=self.scale.batch_size,
-                log_freq=log_every(steps),
-                seed=seed,
-                device=self.device,
-                extra=extra,
-            )
             self.run(command, training_log(output))
         return final
 
@@ -402,6 +420,9 @@ class CellRunner:
             "git_commit": self.commit,
             "machine": machine(),
             "commands": self.commands,
+            "reused_artifacts": reused_artifacts(
+                self.work, self.results, task, row_name, seed, self.commands
+            ),
         }
 
 
@@ -466,12 +487,111 @@ def add_training_losses(args: argparse.Namespace) -> int:
     return 0
 
 
+def command_record(log: Path) -> Path:
+    """Where `CellRunner.run` keeps the command that wrote ``log``, beside it: a later cell that
+    finds the artifact cached records how it was made."""
+    return log.with_suffix(".command")
+
+
+def same_command(recorded: str, command: str) -> bool:
+    """Equal up to the executable's directory (each worktree runs its own venv's entry points)."""
+
+    def without_directory(line: str) -> str:
+        executable, _, arguments = line.partition(" ")
+        return f"{Path(executable).name} {arguments}"
+
+    return without_directory(recorded) == without_directory(command)
+
+
+def needed_artifacts(work: Path, task: str, row_name: str, seed: int) -> list[tuple[Path, str, Path]]:
+    """The shared artifacts a cell uses, each with the option that names it in the command that
+    makes it and that command's log: the visual demos it trains on, the motion demos and prior."""
+    row = ROWS[row_name]
+    needed = []
+    if row.policy_type != "codig_motion":
+        needed.append(("visual", row.visual_demos))
+    if row.policy_type == "codig_motion" or row.uses_prior:
+        needed.append(("motion", row.motion_demos))
+    artifacts = [
+        (dataset_dir(work, task, mode, n), "--root", collect_log(work, task, mode, n)) for mode, n in needed
+    ]
+    if row.policy_type == "codig_motion" or row.uses_prior:
+        prior = prior_dir(work, task, seed, row.motion_demos, row.prior_network_size)
+        artifacts.append((prior, "--output_dir", training_log(prior)))
+    return artifacts
+
+
+def reused_artifacts(
+    work: Path, results: Path, task: str, row_name: str, seed: int, commands: list[str]
+) -> list[dict]:
+    """How each shared artifact that a cell used but did not make (``commands`` are its own) was
+    made: the command recorded beside it, else the cell files that record the command."""
+    entries = []
+    for artifact, option, log in needed_artifacts(work, task, row_name, seed):
+        token = f"{option}={artifact}"
+        if any(token in command.split() for command in commands):
+            continue
+        record = command_record(log)
+        if record.exists():
+            entries.append(
+                {
+                    "artifact": str(artifact),
+                    "commands": [record.read_text().strip()],
+                    "recorded_in": [str(record)],
+                }
+            )
+            continue
+        found: list[str] = []
+        recorded_in = []
+        for path in sorted((results / "cells").glob("*.json")):
+            made_by = [c for c in json.loads(path.read_text()).get("commands", []) if token in c.split()]
+            if made_by:
+                recorded_in.append(path.name)
+                found += [c for c in made_by if not any(same_command(c, f) for f in found)]
+        entries.append({"artifact": str(artifact), "commands": found, "recorded_in": recorded_in})
+    return entries
+
+
+def add_reused_artifacts(args: argparse.Namespace) -> int:
+    """Give cell files written before cells recorded their reused artifacts the commands that
+    made them, from the other cell files; says where each one came from."""
+    added = 0
+    commit = git_commit()  # before this command modifies the (tracked) cell files
+    work, results = args.work.resolve(), args.results.resolve()
+    for path in sorted((results / "cells").glob("*.json")):
+        cell = json.loads(path.read_text())
+        recorded_by_the_cell = "reused_artifacts" in cell and "reused_artifacts_added_by" not in cell
+        if recorded_by_the_cell or ("reused_artifacts" in cell and not args.again):
+            continue
+        reused = reused_artifacts(
+            work, results, cell["task"], cell["row"], cell["train_seed"], cell["commands"]
+        )
+        cell["reused_artifacts"] = reused
+        cell["reused_artifacts_added_by"] = {"command": args.command_line, "git_commit": commit}
+        write_json_atomically(path, cell)
+        added += 1
+        for entry in reused:
+            if len(entry["commands"]) != 1:
+                print(f"{path.name}: {len(entry['commands'])} commands found for {entry['artifact']}")
+    print(f"added the reused artifacts' commands to {added} cell file(s)")
+    return 0
+
+
 def write_json_atomically(target: Path, data: dict) -> None:
     """A result file is either complete or absent, even if the process dies mid-write."""
     target.parent.mkdir(parents=True, exist_ok=True)
     temporary = target.with_suffix(".tmp")
     temporary.write_text(json.dumps(data, indent=2))
     temporary.rename(target)
+
+
+def dataset_dir(work: Path, task: str, mode: str, episodes: int) -> Path:
+    """A demonstration set (``mode`` visual or motion); cached and shared by every cell that needs it."""
+    return work / "data" / task / f"{mode}{episodes}"
+
+
+def collect_log(work: Path, task: str, mode: str, episodes: int) -> Path:
+    return work / "logs" / f"collect_{task}_{mode}{episodes}.log"
 
 
 def prior_dir(work: Path, task: str, seed: int, motions: int, size: str) -> Path:
@@ -705,6 +825,14 @@ def main(argv: list[str] | None = None) -> int:
     losses.add_argument("--work", type=Path, default=Path("outputs/bench"))
     losses.add_argument("--results", type=Path, default=Path("results/metaworld"))
     losses.add_argument("--again", action="store_true", help="also redo the losses this command added before")
+    artifacts = commands.add_parser(
+        "artifacts",
+        help="add, to cell files written before cells recorded them, the commands that made their reused "
+        "data and priors",
+    )
+    artifacts.add_argument("--work", type=Path, default=Path("outputs/bench"))
+    artifacts.add_argument("--results", type=Path, default=Path("results/metaworld"))
+    artifacts.add_argument("--again", action="store_true", help="also redo what this command added before")
     study = commands.add_parser(
         "guidance-scale", help="success of a trained CoDiG cell against w (Eq. 14), on validation seeds"
     )
@@ -738,6 +866,8 @@ def main(argv: list[str] | None = None) -> int:
         return guidance_scale_study(args)
     if args.command == "losses":
         return add_training_losses(args)
+    if args.command == "artifacts":
+        return add_reused_artifacts(args)
     from lerobot_codig.bench_report import write_report
 
     return write_report(args.results, args.output)

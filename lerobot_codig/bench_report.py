@@ -601,7 +601,9 @@ def write_report(results: Path, output: Path) -> int:
         "python -m lerobot_codig.bench report",
         "```",
         "",
-        "Each cell file records its exact `lerobot-train` / `lerobot-eval` commands, git commit and machine.",
+        "Each cell file records its exact `lerobot-train` / `lerobot-eval` commands, git commit and machine;",
+        "under `reused_artifacts`, the commands that made the cached demos and priors it reused (added to",
+        "cells written before that field by `python -m lerobot_codig.bench artifacts`, which says so).",
         f"Scales used: {'; '.join(scales) or '—'}",
         "",
     ]

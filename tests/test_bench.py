@@ -4,6 +4,7 @@ lerobot-train and lerobot-eval, a resumed run that skips it, and the generated r
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 import torch
@@ -76,6 +77,83 @@ def test_one_cell_then_resume_then_report(tmp_path, capsys):
     text = report.read_text()
     assert "| box-close-v3 |" in text and "Close Box: 29.33, 18, 52, 33.33" in text
     assert (tmp_path / "results/table1.png").stat().st_size > 1000
+
+    # The same cell again, from scratch, with its data and prior cached: it runs only lerobot-eval
+    # and records the commands that made what it reused, as they were recorded beside them.
+    work = (tmp_path / "work").resolve()
+    motions, prior = (
+        bench.dataset_dir(work, "box-close-v3", "motion", 50),
+        bench.prior_dir(work, "box-close-v3", 1, 50, "base"),
+    )
+    assert cell["reused_artifacts"] == []  # the first run made both itself
+    made_by = {
+        str(motions): [c for c in cell["commands"] if f"--root={motions}" in c.split()],
+        str(prior): [c for c in cell["commands"] if f"--output_dir={prior}" in c.split()],
+    }
+    assert all(len(commands) == 1 for commands in made_by.values())
+    cell_path.unlink()
+    assert bench.main(arguments) == 0
+    rerun = json.loads(cell_path.read_text())
+    assert [Path(c.split()[0]).name for c in rerun["commands"]] == ["lerobot-eval"]
+    assert {e["artifact"]: e["commands"] for e in rerun["reused_artifacts"]} == made_by
+
+    # A cached prior that another command made (here: another seed) is refused, not reused.
+    record = bench.command_record(bench.training_log(prior))
+    record.write_text(record.read_text().replace(" --seed=1 ", " --seed=2 "))
+    cell_path.unlink()
+    capsys.readouterr()
+    assert bench.main(arguments) == 1
+    output = capsys.readouterr().out
+    assert f"{prior} is cached, but it was made by" in output and "--seed=2" in output
+    assert not cell_path.exists()
+
+
+def test_cells_written_before_the_record_get_the_commands_that_made_their_reused_artifacts(tmp_path, capsys):
+    """An MM cell evaluates a prior that the CoDiG cell of its seed trained: `bench artifacts` copies
+    that command (and the motion demos' collection) into the MM cell and says it added them; the
+    command recorded beside an artifact, when there is one, is preferred to the cell files."""
+    work, results, task = tmp_path / "work", tmp_path / "results", "door-open-v3"
+    visual, motions = bench.dataset_dir(work, task, "visual", 10), bench.dataset_dir(work, task, "motion", 50)
+    prior = bench.prior_dir(work, task, 1, 50, "base")
+    collect = {
+        root: f"/a/venv/bin/codig-collect-metaworld --task={task} --root={root}" for root in (visual, motions)
+    }
+    train_prior = f"/a/venv/bin/lerobot-train --policy.type=codig_motion --output_dir={prior} --seed=1"
+    evaluate = f"/b/venv/bin/lerobot-eval --policy.path={prior}/checkpoints/last/pretrained_model"
+    codig = [collect[visual], collect[motions], train_prior, "lerobot-train --policy.type=codig_guidance"]
+    write_cells(results, task, {"codig": {1: 40.0}}, commands=codig)
+    write_cells(results, task, {"mm": {1: 30.0}}, commands=[evaluate])
+    arguments = ["artifacts", f"--work={work}", f"--results={results}"]
+    assert bench.main(arguments) == 0
+    assert "added the reused artifacts' commands to 2 cell file(s)" in capsys.readouterr().out
+    mm = json.loads(bench.cell_file(results, task, "mm", 1).read_text())
+    assert mm["reused_artifacts"] == [
+        {
+            "artifact": str(motions),
+            "commands": [collect[motions]],
+            "recorded_in": [f"{task}__codig__seed1.json"],
+        },
+        {"artifact": str(prior), "commands": [train_prior], "recorded_in": [f"{task}__codig__seed1.json"]},
+    ]
+    assert mm["reused_artifacts_added_by"]["command"] == "python -m lerobot_codig.bench " + " ".join(
+        arguments
+    )
+    assert json.loads(bench.cell_file(results, task, "codig", 1).read_text())["reused_artifacts"] == []
+    assert bench.main(arguments) == 0
+    assert "to 0 cell file(s)" in capsys.readouterr().out
+
+    record = bench.command_record(bench.training_log(prior))
+    record.parent.mkdir(parents=True)
+    record.write_text(train_prior.replace("/a/venv", "/c/venv") + "\n")
+    reused = bench.reused_artifacts(work, results, task, "mm", 1, [evaluate])
+    assert reused[1] == {
+        "artifact": str(prior),
+        "commands": [train_prior.replace("/a/venv", "/c/venv")],
+        "recorded_in": [str(record)],
+    }
+    # Another worktree's venv runs the same command; another option does not.
+    assert bench.same_command(train_prior, train_prior.replace("/a/venv", "/c/venv"))
+    assert not bench.same_command(train_prior, train_prior.replace("--seed=1", "--seed=2"))
 
 
 def test_unknown_rows_and_tasks_are_rejected(capsys):
