@@ -465,26 +465,38 @@ def training_losses(work: Path, task: str, seed: int, row_name: str, scale: Scal
     return losses
 
 
-def add_training_losses(args: argparse.Namespace) -> int:
-    """Give cell files written before cells recorded their losses the losses from the training
-    logs that are still in ``--work``; says where each one came from."""
+def backfill_cells(args: argparse.Namespace, key: str, what: str, compute) -> int:
+    """Give cell files written before cells recorded ``key`` the value ``compute(name, cell)``
+    returns (None: left as it is), marked with ``<key>_added_by`` (this command and commit);
+    ``--again`` redoes what this command added before, never what a cell recorded itself."""
     added = 0
     commit = git_commit()  # before this command modifies the (tracked) cell files
     for path in sorted((args.results / "cells").glob("*.json")):
         cell = json.loads(path.read_text())
-        recorded_by_the_cell = "training_losses" in cell and "training_losses_added_by" not in cell
-        if recorded_by_the_cell or ("training_losses" in cell and not args.again):
+        if key in cell and (f"{key}_added_by" not in cell or not args.again):
             continue
-        losses = training_losses(args.work, cell["task"], cell["train_seed"], cell["row"], SCALES[args.scale])
-        if not all(len(e["losses"]) == e["steps"] // e["log_every_steps"] for e in losses.values()):
-            print(f"{path.name}: no complete training log under {args.work}; left as it is")
+        value = compute(path.name, cell)
+        if value is None:
             continue
-        cell["training_losses"] = losses
-        cell["training_losses_added_by"] = {"command": args.command_line, "git_commit": commit}
+        cell[key] = value
+        cell[f"{key}_added_by"] = {"command": args.command_line, "git_commit": commit}
         write_json_atomically(path, cell)
         added += 1
-    print(f"added training losses to {added} cell file(s)")
+    print(f"added {what} to {added} cell file(s)")
     return 0
+
+
+def add_training_losses(args: argparse.Namespace) -> int:
+    """The losses from the training logs that are still in ``--work``."""
+
+    def losses(name: str, cell: dict) -> dict | None:
+        found = training_losses(args.work, cell["task"], cell["train_seed"], cell["row"], SCALES[args.scale])
+        if not all(len(e["losses"]) == e["steps"] // e["log_every_steps"] for e in found.values()):
+            print(f"{name}: no complete training log under {args.work}; left as it is")
+            return None
+        return found
+
+    return backfill_cells(args, "training_losses", "training losses", losses)
 
 
 def command_record(log: Path) -> Path:
@@ -507,15 +519,11 @@ def needed_artifacts(work: Path, task: str, row_name: str, seed: int) -> list[tu
     """The shared artifacts a cell uses, each with the option that names it in the command that
     makes it and that command's log: the visual demos it trains on, the motion demos and prior."""
     row = ROWS[row_name]
-    needed = []
-    if row.policy_type != "codig_motion":
-        needed.append(("visual", row.visual_demos))
-    if row.policy_type == "codig_motion" or row.uses_prior:
-        needed.append(("motion", row.motion_demos))
-    artifacts = [
-        (dataset_dir(work, task, mode, n), "--root", collect_log(work, task, mode, n)) for mode, n in needed
-    ]
-    if row.policy_type == "codig_motion" or row.uses_prior:
+    uses_prior = row.policy_type == "codig_motion" or row.uses_prior
+    demos = [] if row.policy_type == "codig_motion" else [("visual", row.visual_demos)]
+    demos += [("motion", row.motion_demos)] if uses_prior else []
+    artifacts = [(dataset_dir(work, task, m, n), "--root", collect_log(work, task, m, n)) for m, n in demos]
+    if uses_prior:
         prior = prior_dir(work, task, seed, row.motion_demos, row.prior_network_size)
         artifacts.append((prior, "--output_dir", training_log(prior)))
     return artifacts
@@ -553,28 +561,19 @@ def reused_artifacts(
 
 
 def add_reused_artifacts(args: argparse.Namespace) -> int:
-    """Give cell files written before cells recorded their reused artifacts the commands that
-    made them, from the other cell files; says where each one came from."""
-    added = 0
-    commit = git_commit()  # before this command modifies the (tracked) cell files
-    work, results = args.work.resolve(), args.results.resolve()
-    for path in sorted((results / "cells").glob("*.json")):
-        cell = json.loads(path.read_text())
-        recorded_by_the_cell = "reused_artifacts" in cell and "reused_artifacts_added_by" not in cell
-        if recorded_by_the_cell or ("reused_artifacts" in cell and not args.again):
-            continue
-        reused = reused_artifacts(
-            work, results, cell["task"], cell["row"], cell["train_seed"], cell["commands"]
+    """The commands that made a cell's reused data and priors, from the other cell files."""
+    work = args.work.resolve()  # the cells' commands name absolute paths
+
+    def reused(name: str, cell: dict) -> list[dict]:
+        entries = reused_artifacts(
+            work, args.results, cell["task"], cell["row"], cell["train_seed"], cell["commands"]
         )
-        cell["reused_artifacts"] = reused
-        cell["reused_artifacts_added_by"] = {"command": args.command_line, "git_commit": commit}
-        write_json_atomically(path, cell)
-        added += 1
-        for entry in reused:
+        for entry in entries:
             if len(entry["commands"]) != 1:
-                print(f"{path.name}: {len(entry['commands'])} commands found for {entry['artifact']}")
-    print(f"added the reused artifacts' commands to {added} cell file(s)")
-    return 0
+                print(f"{name}: {len(entry['commands'])} commands found for {entry['artifact']}")
+        return entries
+
+    return backfill_cells(args, "reused_artifacts", "the reused artifacts' commands", reused)
 
 
 def write_json_atomically(target: Path, data: dict) -> None:
