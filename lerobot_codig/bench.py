@@ -530,24 +530,37 @@ def needed_artifacts(work: Path, task: str, row_name: str, seed: int) -> list[tu
 
 
 def reused_artifacts(
-    work: Path, results: Path, task: str, row_name: str, seed: int, commands: list[str]
+    work: Path,
+    results: Path,
+    task: str,
+    row_name: str,
+    seed: int,
+    commands: list[str],
+    cell_files_first: bool = False,
 ) -> list[dict]:
     """How each shared artifact that a cell used but did not make (``commands`` are its own) was
-    made: the command recorded beside it, else the cell files that record the command."""
+    made: the command recorded beside it, else the cell files that record the command.
+
+    ``cell_files_first`` reverses that order, for cells written before artifacts had a record:
+    the record describes the artifact as it is now, which a later cell may have rebuilt, while
+    the cell files hold every command that ever made it (more than one, if a rebuild differed)."""
     entries = []
     for artifact, option, log in needed_artifacts(work, task, row_name, seed):
         token = f"{option}={artifact}"
         if any(token in command.split() for command in commands):
             continue
         record = command_record(log)
-        if record.exists():
-            entries.append(
-                {
-                    "artifact": str(artifact),
-                    "commands": [record.read_text().strip()],
-                    "recorded_in": [str(record)],
-                }
-            )
+        from_record = (
+            {
+                "artifact": str(artifact),
+                "commands": [record.read_text().strip()],
+                "recorded_in": [str(record)],
+            }
+            if record.exists()
+            else None
+        )
+        if from_record is not None and not cell_files_first:
+            entries.append(from_record)
             continue
         found: list[str] = []
         recorded_in = []
@@ -556,17 +569,27 @@ def reused_artifacts(
             if made_by:
                 recorded_in.append(path.name)
                 found += [c for c in made_by if not any(same_command(c, f) for f in found)]
+        if not found and from_record is not None:
+            entries.append(from_record)
+            continue
         entries.append({"artifact": str(artifact), "commands": found, "recorded_in": recorded_in})
     return entries
 
 
 def add_reused_artifacts(args: argparse.Namespace) -> int:
-    """The commands that made a cell's reused data and priors, from the other cell files."""
+    """The commands that made a cell's reused data and priors, from the other cell files (else
+    from the record beside the artifact)."""
     work = args.work.resolve()  # the cells' commands name absolute paths
 
     def reused(name: str, cell: dict) -> list[dict]:
         entries = reused_artifacts(
-            work, args.results, cell["task"], cell["row"], cell["train_seed"], cell["commands"]
+            work,
+            args.results,
+            cell["task"],
+            cell["row"],
+            cell["train_seed"],
+            cell["commands"],
+            cell_files_first=True,
         )
         for entry in entries:
             if len(entry["commands"]) != 1:

@@ -110,8 +110,7 @@ def test_one_cell_then_resume_then_report(tmp_path, capsys):
 
 def test_cells_written_before_the_record_get_the_commands_that_made_their_reused_artifacts(tmp_path, capsys):
     """An MM cell evaluates a prior that the CoDiG cell of its seed trained: `bench artifacts` copies
-    that command (and the motion demos' collection) into the MM cell and says it added them; the
-    command recorded beside an artifact, when there is one, is preferred to the cell files."""
+    that command (and the motion demos' collection) into the MM cell and says it added them."""
     work, results, task = tmp_path / "work", tmp_path / "results", "door-open-v3"
     visual, motions = bench.dataset_dir(work, task, "visual", 10), bench.dataset_dir(work, task, "motion", 50)
     prior = bench.prior_dir(work, task, 1, 50, "base")
@@ -142,15 +141,31 @@ def test_cells_written_before_the_record_get_the_commands_that_made_their_reused
     assert bench.main(arguments) == 0
     assert "to 0 cell file(s)" in capsys.readouterr().out
 
+    # The record beside an artifact describes it as it is now, which a later cell may have rebuilt
+    # with another command: a running cell reports the record (it checked it against its own
+    # command); a backfill of an older cell prefers the cell files, which name every command that
+    # made the artifact, and takes the record only where no cell file names one.
+    rebuilt = train_prior.replace("/a/venv", "/c/venv").replace("--seed=1", "--seed=1 --log_freq=9")
     record = bench.command_record(bench.training_log(prior))
     record.parent.mkdir(parents=True)
-    record.write_text(train_prior.replace("/a/venv", "/c/venv") + "\n")
-    reused = bench.reused_artifacts(work, results, task, "mm", 1, [evaluate])
-    assert reused[1] == {
+    record.write_text(rebuilt + "\n")
+    from_record = {"artifact": str(prior), "commands": [rebuilt], "recorded_in": [str(record)]}
+    assert bench.reused_artifacts(work, results, task, "mm", 1, [evaluate])[1] == from_record
+    assert bench.reused_artifacts(work, results, task, "mm", 1, [evaluate], cell_files_first=True)[1] == {
         "artifact": str(prior),
-        "commands": [train_prior.replace("/a/venv", "/c/venv")],
-        "recorded_in": [str(record)],
+        "commands": [train_prior],
+        "recorded_in": [f"{task}__codig__seed1.json"],
     }
+    assert bench.main([*arguments, "--again"]) == 0
+    assert "to 2 cell file(s)" in capsys.readouterr().out
+    assert json.loads(bench.cell_file(results, task, "mm", 1).read_text())["reused_artifacts"][1][
+        "commands"
+    ] == [train_prior]
+    bench.cell_file(results, task, "codig", 1).unlink()
+    assert bench.main([*arguments, "--again"]) == 0
+    capsys.readouterr()
+    again = json.loads(bench.cell_file(results, task, "mm", 1).read_text())["reused_artifacts"]
+    assert again == [{"artifact": str(motions), "commands": [], "recorded_in": []}, from_record]
     # Another worktree's venv runs the same command; another option does not.
     assert bench.same_command(train_prior, train_prior.replace("/a/venv", "/c/venv"))
     assert not bench.same_command(train_prior, train_prior.replace("--seed=1", "--seed=2"))
