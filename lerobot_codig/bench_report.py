@@ -171,8 +171,16 @@ def verdicts(cells) -> list[str]:
     return lines
 
 
-def p_text(p_value: float) -> str:
-    return f"{p_value:.2f}" if p_value >= 0.01 else f"{p_value:.1e}"
+def p_text(p_value: float, threshold: float = 0.05) -> str:
+    """Two decimals, or more where two would round the value across the 5% threshold the verdicts
+    use (0.0492 would print as "0.05" beside "significant at 5%")."""
+    if p_value < 0.01:
+        return f"{p_value:.1e}"
+    for decimals in range(2, 7):
+        text = f"{p_value:.{decimals}f}"
+        if (float(text) < threshold) == (p_value < threshold):
+            return text
+    return repr(p_value)
 
 
 def holm_adjusted(p_values: list[float]) -> list[float]:

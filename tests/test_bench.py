@@ -261,6 +261,18 @@ def test_holm_adjusted_p_values_match_a_hand_computation():
     assert holm_adjusted([]) == []
 
 
+def test_p_values_never_print_on_the_wrong_side_of_the_five_percent_threshold():
+    from lerobot_codig.bench_report import p_text
+
+    assert p_text(0.0492504) == "0.049"  # two decimals would read "0.05" beside "significant"
+    assert p_text(0.04996) == "0.04996"  # "0.050" and "0.0500" would still read as 5%
+    assert p_text(0.0574) == "0.06"  # already on the right side: two decimals
+    assert p_text(0.05) == "0.05"  # exactly at the threshold is not below it
+    assert p_text(0.77) == "0.77"
+    assert p_text(1.0) == "1.00"
+    assert p_text(8.5e-04) == "8.5e-04"
+
+
 def test_report_with_three_training_seeds_shows_spread_and_per_seed_ordering(tmp_path):
     """Three seeds switch a cell to mean ± sd, the plot to per-seed dots, and the verdict adds how
     often CoDiG's ordering holds seed by seed (the pooled Fisher test ignores between-seed spread).
