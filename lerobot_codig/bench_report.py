@@ -15,6 +15,9 @@ from pathlib import Path
 
 from lerobot_codig.bench import ROWS, SCALES, TABLE1_ROWS, TABLE2_ROWS, TASKS
 
+# The verdicts' level, applied to Holm-adjusted p-values.
+SIGNIFICANCE_LEVEL = 0.05
+
 # MetaWorld task -> (RLBench task of the paper, how close the analogue is).
 PAPER_TASK = {
     "box-close-v3": ("Close Box", "same skill"),
@@ -162,7 +165,7 @@ def verdicts(cells) -> list[str]:
     adjusted = holm_adjusted([p_value for _, p_value, *_ in tested])
     lines = []
     for (text, p_value, ours, baseline, row_label), p_holm in zip(tested, adjusted, strict=True):
-        significance = "significant at 5%" if p_holm < 0.05 else "not significant at 5%"
+        significance = "significant at 5%" if p_holm < SIGNIFICANCE_LEVEL else "not significant at 5%"
         lines.append(
             f"{text}Fisher exact p = {p_text(p_value)}, Holm-adjusted {p_text(p_holm)}: {significance})"
             + per_seed_comparison(ours, baseline, row_label)
@@ -171,14 +174,14 @@ def verdicts(cells) -> list[str]:
     return lines
 
 
-def p_text(p_value: float, threshold: float = 0.05) -> str:
-    """Two decimals, or more where two would round the value across the 5% threshold the verdicts
-    use (0.0492 would print as "0.05" beside "significant at 5%")."""
+def p_text(p_value: float) -> str:
+    """Two decimals, or more where two would round the value across the verdicts' threshold (0.0492
+    would print as "0.05" beside "significant at 5%")."""
     if p_value < 0.01:
         return f"{p_value:.1e}"
     for decimals in range(2, 7):
         text = f"{p_value:.{decimals}f}"
-        if (float(text) < threshold) == (p_value < threshold):
+        if (float(text) < SIGNIFICANCE_LEVEL) == (p_value < SIGNIFICANCE_LEVEL):
             return text
     return repr(p_value)
 
