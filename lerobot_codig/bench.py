@@ -55,6 +55,8 @@ class Scale:
     batch_size: int
     eval_episodes: int = 50
     eval_batch_size: int = 10
+    # LeRobot's default: each env of a batch steps in its own worker process.
+    eval_async_envs: bool = True
     episode_length: int = 200
     image_size: int = 96
     # The sampler at evaluation, the same for every row (LeRobot's diffusion has the same options).
@@ -78,6 +80,9 @@ SCALES = {
         batch_size=8,
         eval_episodes=2,
         eval_batch_size=2,
+        # Starting the env workers (each imports LeRobot and MuJoCo) takes longer than two short
+        # episodes; the batch of two still goes through the vector env in one process.
+        eval_async_envs=False,
         episode_length=16,
         image_size=32,
     ),
@@ -352,6 +357,8 @@ class CellRunner:
                 f"--env.episode_length={self.scale.episode_length}",
                 f"--eval.n_episodes={episodes}",
                 f"--eval.batch_size={min(self.scale.eval_batch_size, episodes)}",
+                # Only where it differs from LeRobot's default, so the cpu cells' commands stay as they were.
+                *([] if self.scale.eval_async_envs else ["--eval.use_async_envs=false"]),
                 f"--seed={seed_start}",
                 f"--policy.device={self.device}",
                 *self.scale.eval_sampler,

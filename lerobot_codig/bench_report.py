@@ -491,7 +491,8 @@ def write_report(results: Path, output: Path) -> int:
             for cell in every
         }
     )
-    scales = sorted({json.dumps(cell["scale"], sort_keys=True) for cell in every})
+    # Cells written before the scale recorded `eval_async_envs` ran with LeRobot's default (async).
+    scales = sorted({json.dumps({"eval_async_envs": True} | cell["scale"], sort_keys=True) for cell in every})
     images = plot(cells, results)
     relative = results.relative_to(output.parent) if results.is_relative_to(output.parent) else results
     labels1 = {row: ROWS[row].label for row in TABLE1_ROWS}

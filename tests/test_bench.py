@@ -4,6 +4,7 @@ lerobot-train and lerobot-eval, a resumed run that skips it, and the generated r
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -28,23 +29,39 @@ def write_cells(results, task: str, rates: dict[str, dict[int, float]], **fields
             bench.write_json_atomically(bench.cell_file(results, task, row, seed), cell | fields)
 
 
-@pytest.mark.slow
-def test_one_cell_then_resume_then_report(tmp_path, capsys):
-    arguments = [
+def smoke_cell_arguments(row: str, work: Path, results: Path) -> list[str]:
+    return [
         "run",
         "--scale=smoke",
         "--tasks=box-close-v3",
-        "--rows=mm",
-        f"--work={tmp_path / 'work'}",
-        f"--results={tmp_path / 'results'}",
+        f"--rows={row}",
+        f"--work={work}",
+        f"--results={results}",
         "--stop-on-error",
     ]
-    assert bench.main(arguments) == 0
+
+
+@pytest.fixture(scope="module")
+def smoke_work(tmp_path_factory) -> tuple[Path, Path]:
+    """The module's work folder after the MM smoke cell made its motion demos and prior there, with
+    that first run's results folder. The CoDiG smoke cell reuses both, as a sweep's cells do, so
+    they are collected and trained once per module."""
+    work, results = tmp_path_factory.mktemp("bench_work"), tmp_path_factory.mktemp("bench_first_results")
+    assert bench.main(smoke_cell_arguments("mm", work, results)) == 0
+    return work, results
+
+
+@pytest.mark.slow
+def test_one_cell_then_resume_then_report(smoke_work, tmp_path, capsys):
+    work, first_results = smoke_work
+    shutil.copytree(first_results, tmp_path / "results")
+    arguments = smoke_cell_arguments("mm", work, tmp_path / "results")
     cell = json.loads((tmp_path / "results/cells/box-close-v3__mm__seed1.json").read_text())
     assert cell["row"] == "mm" and cell["policy_type"] == "codig_motion" and cell["motion_demos"] == 50
     assert cell["episodes"] == 2 and 0 <= cell["success_rate"] <= 100
     assert cell["eval_seeds"] == [1000, 1001]  # held out: demonstrations use seeds 0..999
-    assert any(command.split()[0].endswith("lerobot-eval") for command in cell["commands"])
+    (evaluate,) = [command for command in cell["commands"] if command.split()[0].endswith("lerobot-eval")]
+    assert "--eval.use_async_envs=false" in evaluate.split()  # smoke: no env worker processes to start
     assert len(cell["git_commit"]) >= 7 and cell["machine"]["cores"] >= 1
     trained = cell["training_losses"]["trained"]  # smoke: 4 steps, a loss logged every step
     assert trained["steps"] == 4 and trained["log_every_steps"] == 1 and len(trained["losses"]) == 4
@@ -57,7 +74,7 @@ def test_one_cell_then_resume_then_report(tmp_path, capsys):
     losses_command = [
         "losses",
         "--scale=smoke",
-        f"--work={tmp_path / 'work'}",
+        f"--work={work}",
         f"--results={tmp_path / 'results'}",
     ]
     assert bench.main(losses_command) == 0
@@ -80,7 +97,7 @@ def test_one_cell_then_resume_then_report(tmp_path, capsys):
 
     # The same cell again, from scratch, with its data and prior cached: it runs only lerobot-eval
     # and records the commands that made what it reused, as they were recorded beside them.
-    work = (tmp_path / "work").resolve()
+    work = work.resolve()
     motions, prior = (
         bench.dataset_dir(work, "box-close-v3", "motion", 50),
         bench.prior_dir(work, "box-close-v3", 1, 50, "base"),
@@ -99,13 +116,17 @@ def test_one_cell_then_resume_then_report(tmp_path, capsys):
 
     # A cached prior that another command made (here: another seed) is refused, not reused.
     record = bench.command_record(bench.training_log(prior))
-    record.write_text(record.read_text().replace(" --seed=1 ", " --seed=2 "))
-    cell_path.unlink()
-    capsys.readouterr()
-    assert bench.main(arguments) == 1
-    output = capsys.readouterr().out
-    assert f"{prior} is cached, but it was made by" in output and "--seed=2" in output
-    assert not cell_path.exists()
+    recorded_command = record.read_text()
+    record.write_text(recorded_command.replace(" --seed=1 ", " --seed=2 "))
+    try:
+        cell_path.unlink()
+        capsys.readouterr()
+        assert bench.main(arguments) == 1
+        output = capsys.readouterr().out
+        assert f"{prior} is cached, but it was made by" in output and "--seed=2" in output
+        assert not cell_path.exists()
+    finally:  # the prior stays reusable for the module's other cells
+        record.write_text(recorded_command)
 
 
 def test_cells_written_before_the_record_get_the_commands_that_made_their_reused_artifacts(tmp_path, capsys):
@@ -181,12 +202,24 @@ def test_unknown_rows_and_tasks_are_rejected(capsys):
 
 
 @pytest.mark.slow
-def test_guidance_scale_study_on_validation_seeds(tmp_path, capsys):
+def test_guidance_scale_study_on_validation_seeds(smoke_work, tmp_path, capsys):
     """w = 0 must sample the frozen prior exactly: the same per-episode rewards as the MM row's policy
     on the same validation seeds. The study is resumable and never touches the evaluation seeds."""
-    work, results = tmp_path / "work", tmp_path / "results"
+    work, results = smoke_work[0], tmp_path / "results"
     common = [f"--work={work}", f"--results={results}", "--scale=smoke"]
-    assert bench.main(["run", "--tasks=box-close-v3", "--rows=codig", "--stop-on-error", *common]) == 0
+    assert bench.main(smoke_cell_arguments("codig", work, results)) == 0
+    cell = json.loads((results / "cells/box-close-v3__codig__seed1.json").read_text())
+    # It collected its visual demos and trained its guidance; the MM cell's motion demos and prior it reused.
+    motions, prior = (
+        bench.dataset_dir(work.resolve(), "box-close-v3", "motion", 50),
+        bench.prior_dir(work.resolve(), "box-close-v3", 1, 50, "base"),
+    )
+    assert [entry["artifact"] for entry in cell["reused_artifacts"]] == [str(motions), str(prior)]
+    assert [Path(command.split()[0]).name for command in cell["commands"]] == [
+        "codig-collect-metaworld",
+        "lerobot-train",
+        "lerobot-eval",
+    ]
     study = ["guidance-scale", "--task=box-close-v3", "--row=codig", "--scales=0,1", "--episodes=2", *common]
     assert bench.main(study) == 0
     result = json.loads((results / "guidance_scale/box-close-v3__codig__seed1.json").read_text())
