@@ -4,6 +4,7 @@ lerobot-train and lerobot-eval, a resumed run that skips it, and the generated r
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -190,6 +191,49 @@ def test_cells_written_before_the_record_get_the_commands_that_made_their_reused
     # Another worktree's venv runs the same command; another option does not.
     assert bench.same_command(train_prior, train_prior.replace("/a/venv", "/c/venv"))
     assert not bench.same_command(train_prior, train_prior.replace("--seed=1", "--seed=2"))
+
+
+def test_only_the_smoke_scale_evaluates_without_lerobots_async_env_workers(tmp_path, monkeypatch):
+    """The cpu scale's lerobot-eval command is the one its committed cells ran (so new cells stay
+    comparable with them); the smoke scale adds only the flag that keeps its envs in one process."""
+    committed = json.loads(
+        (Path(__file__).parents[1] / "results/metaworld/cells/box-close-v3__codig__seed1.json").read_text()
+    )
+    (recorded,) = [c for c in committed["commands"] if Path(c.split()[0]).name == "lerobot-eval"]
+    checkpoint, eval_dir = tmp_path / "pretrained_model", tmp_path / "eval"
+    recorded = re.sub(r"--policy\.path=\S+", f"--policy.path={checkpoint}", recorded)
+    recorded = re.sub(r"--output_dir=\S+", f"--output_dir={eval_dir}", recorded)
+
+    def run_without_evaluating(runner, command, log):  # records the command, writes what eval would
+        runner.commands.append(" ".join(command))
+        eval_dir.mkdir()
+        (eval_dir / "eval_info.json").write_text("{}")
+        return 0.0
+
+    monkeypatch.setattr(bench.CellRunner, "run", run_without_evaluating)
+    commands = {}
+    for name in ("cpu", "smoke"):
+        runner = bench.CellRunner(work=tmp_path, results=tmp_path, scale=bench.SCALES[name], commit="test")
+        runner.evaluate(checkpoint, "box-close-v3", 1000, runner.scale.eval_episodes, [], eval_dir)
+        (commands[name],) = runner.commands
+    assert bench.same_command(recorded, commands["cpu"])
+    assert "use_async_envs" not in commands["cpu"]
+    assert "--eval.use_async_envs=false" in commands["smoke"].split()
+
+
+def test_report_counts_cells_from_before_the_scale_recorded_async_envs_as_lerobots_default(tmp_path):
+    from lerobot_codig.bench_report import write_report
+
+    results, report = tmp_path / "results", tmp_path / "RESULTS.md"
+    scale = {"name": "cpu", "eval_batch_size": 10}
+    write_cells(results, "box-close-v3", {"dit": {1: 30.0}}, scale=scale)  # written before the field
+    write_cells(results, "box-close-v3", {"codig": {1: 40.0}}, scale=scale | {"eval_async_envs": True})
+    write_cells(results, "door-open-v3", {"dit": {1: 30.0}}, scale=scale | {"eval_async_envs": False})
+    assert write_report(results, report) == 0
+    (used,) = [line for line in report.read_text().splitlines() if line.startswith("Scales used: ")]
+    scales = used.removeprefix("Scales used: ").split("; ")
+    assert len(scales) == 2  # the first two cells ran the same protocol
+    assert [json.loads(scale)["eval_async_envs"] for scale in scales] == [False, True]
 
 
 def test_unknown_rows_and_tasks_are_rejected(capsys):
