@@ -13,7 +13,7 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
-from lerobot_codig.bench import ROWS, SCALES, TABLE1_ROWS, TABLE2_ROWS, TASKS
+from lerobot_codig.bench import ROWS, SCALES, TABLE1_ROWS, TABLE2_ROWS, TASKS, Scale
 
 # The verdicts' level, applied to Holm-adjusted p-values.
 SIGNIFICANCE_LEVEL = 0.05
@@ -491,8 +491,9 @@ def write_report(results: Path, output: Path) -> int:
             for cell in every
         }
     )
-    # Cells written before the scale recorded `eval_async_envs` ran with LeRobot's default (async).
-    scales = sorted({json.dumps({"eval_async_envs": True} | cell["scale"], sort_keys=True) for cell in every})
+    # Cells written before the scale recorded `eval_async_envs` ran with its default (LeRobot's).
+    recorded_since = {"eval_async_envs": Scale.eval_async_envs}
+    scales = sorted({json.dumps(recorded_since | cell["scale"], sort_keys=True) for cell in every})
     images = plot(cells, results)
     relative = results.relative_to(output.parent) if results.is_relative_to(output.parent) else results
     labels1 = {row: ROWS[row].label for row in TABLE1_ROWS}
