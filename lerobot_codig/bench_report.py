@@ -379,8 +379,10 @@ LONGER_TRAINING = Diagnostic(
     title="does the guidance catch up when it trains longer?",
     explanation=(
         "Success (%) per training seed. The 4x rows train their visual stage for four times the steps of every "
-        "other row (the cosine schedule stretched to match), on the same cached priors: CoDiG's guidance beside "
-        "its frozen 50-motion prior, DiT x2 Pt.'s fine-tuning of its 50-motion x2 prior, and DiT from scratch. "
+        "other row (the cosine schedule stretched to match), on priors of the same recipe as the 1500-step rows' "
+        "(the same cached networks, except where a prior was lost and retrained; the notes say which): CoDiG's "
+        "guidance beside its frozen 50-motion prior, DiT x2 Pt.'s fine-tuning of its 50-motion x2 prior, and DiT "
+        "from scratch. "
         "If DiT x2 Pt.'s lead is the zero-initialized guidance's slower start, CoDiG (4x steps) closes it; "
         "DiT (4x steps) and DiT x2 Pt. (4x steps) say whether the longer schedule helps CoDiG more than its baselines. "
         "Rows `codig_4x`, `dit_4x` and `dit_x2_pt_4x` of `python -m lerobot_codig.bench run`; these cells exceed "
