@@ -742,6 +742,9 @@ def guidance_scale_study(args: argparse.Namespace) -> int:
             else None,
             "eval_wall_s": round(time.time() - started, 1),
             "commands": runner.commands,
+            # Per value, since a study filled by several invocations (say --scales 1, then 0,0.5) keeps
+            # only the latest in the top-level "command".
+            "command": args.command_line,
             "git_commit": git_commit(),
             "machine": machine(),
         }

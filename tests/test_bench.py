@@ -270,6 +270,11 @@ def test_guidance_scale_study_on_validation_seeds(smoke_work, tmp_path, capsys):
     assert result["validation_seeds"] == [500, 501] and sorted(result["scales"]) == ["0", "1"]
     assert "--seed=500" in result["scales"]["0"]["commands"][0]
     assert "--policy.guidance_scale=0.0" in result["scales"]["0"]["commands"][0]
+    # A second invocation adds its value and records its own command next to it.
+    assert bench.main([*study[:3], "--scales=0.5", *study[4:]]) == 0
+    result = json.loads((results / "guidance_scale/box-close-v3__codig__seed1.json").read_text())
+    assert "--scales=0,1" in result["scales"]["1"]["command"]
+    assert "--scales=0.5" in result["scales"]["0.5"]["command"] and "--scales=0.5" in result["command"]
 
     # Same observations and initial noise: w = 0 gives the prior's actions bitwise, w = 1 does not. (Through
     # lerobot-eval the two policies draw different noise: building them consumes the global RNG differently.)
