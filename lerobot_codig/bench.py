@@ -279,7 +279,14 @@ class CellRunner:
         return root
 
     def train(
-        self, policy_type: str, dataset: Path, output: Path, seed: int, steps: int, extra: list[str]
+        self,
+        policy_type: str,
+        dataset: Path,
+        output: Path,
+        seed: int,
+        steps: int,
+        extra: list[str],
+        save_freq: int | None = None,
     ) -> Path:
         final = last_checkpoint(output)
         command = lerobot_train_command(
@@ -292,6 +299,7 @@ class CellRunner:
             seed=seed,
             device=self.device,
             extra=extra,
+            save_freq=save_freq,
         )
         if (final / "model.safetensors").exists():
             self.check_cached(command, training_log(output), output)
@@ -369,6 +377,17 @@ class CellRunner:
         )
         return json.loads((eval_dir / "eval_info.json").read_text())
 
+    def visual_training_inputs(self, task: str, row: Row, seed: int) -> tuple[Path, list[str]]:
+        """A visual row's demos and `lerobot-train` options, collecting and training what they
+        need (its motion prior, if any): one definition for the cell and the checkpoint study."""
+        visual = self.dataset(task, "visual", row.visual_demos)
+        extra = self.row_options(row)
+        if row.uses_prior:
+            option = "motion_prior_path" if row.policy_type == "codig_guidance" else "init_from"
+            prior = self.prior(task, row.motion_demos, seed, row.prior_network_size)
+            extra.append(f"--policy.{option}={prior}")
+        return visual, extra
+
     # --- one cell ----------------------------------------------------------------------------
     def cell(self, task: str, row_name: str, seed: int) -> dict:
         row = ROWS[row_name]
@@ -378,12 +397,7 @@ class CellRunner:
         if row.policy_type == "codig_motion":
             checkpoint = self.prior(task, row.motion_demos, seed, row.prior_network_size)
         else:
-            visual = self.dataset(task, "visual", row.visual_demos)
-            extra = self.row_options(row)
-            if row.uses_prior:
-                option = "motion_prior_path" if row.policy_type == "codig_guidance" else "init_from"
-                prior = self.prior(task, row.motion_demos, seed, row.prior_network_size)
-                extra.append(f"--policy.{option}={prior}")
+            visual, extra = self.visual_training_inputs(task, row, seed)
             steps = row.training_steps(self.scale)
             checkpoint = self.train(row.policy_type, visual, run_dir / "train", seed, steps, extra)
         trained = time.time()
@@ -669,6 +683,33 @@ def run_sweep(args: argparse.Namespace) -> int:
 VALIDATION_SEEDS = range(500, EVAL_SEED_START)
 
 
+def validation_seed_range(args: argparse.Namespace, scale: Scale) -> list[int]:
+    """[first, last] env seed of ``--episodes`` episodes from ``--seed-start`` (lerobot-eval seeds
+    whole batches), refused unless every one is a validation seed."""
+    last_seed = args.seed_start + -(-args.episodes // scale.eval_batch_size) * scale.eval_batch_size - 1
+    if args.seed_start < VALIDATION_SEEDS.start or last_seed >= VALIDATION_SEEDS.stop:
+        raise SystemExit(
+            f"--seed-start={args.seed_start} with {args.episodes} episodes uses seeds up to {last_seed}; "
+            f"validation seeds must lie in [{VALIDATION_SEEDS.start}, {VALIDATION_SEEDS.stop}) so that "
+            "they are neither demonstration nor evaluation seeds"
+        )
+    return [args.seed_start, last_seed]
+
+
+def validation_record(info: dict, runner: CellRunner, started: float, command_line: str, commit: str) -> dict:
+    """One `lerobot-eval` on validation seeds (its eval_info.json ``info``), as a study records it."""
+    return {
+        "success_rate": info["overall"]["pc_success"],
+        "episodes": info["overall"]["n_episodes"],
+        "per_episode_success": info["per_task"][0]["metrics"]["successes"] if info.get("per_task") else None,
+        "eval_wall_s": round(time.time() - started, 1),
+        "commands": runner.commands,
+        "command": command_line,
+        "git_commit": commit,
+        "machine": machine(),
+    }
+
+
 def guidance_scale_study(args: argparse.Namespace) -> int:
     """Success of a trained CoDiG cell against the guidance scale w of Eq. 14, on validation seeds.
 
@@ -686,13 +727,7 @@ def guidance_scale_study(args: argparse.Namespace) -> int:
             f"--row={args.row} is a {row.policy_type} row; the guidance scale exists only for "
             f"codig_guidance rows: {[name for name, r in ROWS.items() if r.policy_type == 'codig_guidance']}"
         )
-    last_seed = args.seed_start + -(-args.episodes // scale.eval_batch_size) * scale.eval_batch_size - 1
-    if args.seed_start < VALIDATION_SEEDS.start or last_seed >= VALIDATION_SEEDS.stop:
-        raise SystemExit(
-            f"--seed-start={args.seed_start} with {args.episodes} episodes uses seeds up to {last_seed}; "
-            f"validation seeds must lie in [{VALIDATION_SEEDS.start}, {VALIDATION_SEEDS.stop}) so that "
-            "they are neither demonstration nor evaluation seeds"
-        )
+    seeds = validation_seed_range(args, scale)
     run_dir = cell_run_dir(runner.work, args.task, args.seed, args.row)
     checkpoint = last_checkpoint(run_dir / "train")
     if not (checkpoint / "model.safetensors").exists():
@@ -712,12 +747,12 @@ def guidance_scale_study(args: argparse.Namespace) -> int:
             "scales": {},
         }
     )
-    if study.get("validation_seeds", [args.seed_start, last_seed]) != [args.seed_start, last_seed]:
+    if study.get("validation_seeds", seeds) != seeds:
         raise SystemExit(
-            f"{target} was measured on seeds {study['validation_seeds']}, not {[args.seed_start, last_seed]}; "
+            f"{target} was measured on seeds {study['validation_seeds']}, not {seeds}; "
             "use the same --seed-start/--episodes or move the file away"
         )
-    study["validation_seeds"] = [args.seed_start, last_seed]
+    study["validation_seeds"] = seeds
     for w in args.scales:
         key = f"{w:g}"
         if key in study["scales"]:
@@ -733,26 +768,117 @@ def guidance_scale_study(args: argparse.Namespace) -> int:
             [f"--policy.guidance_scale={w}"],
             runner.work / "guidance_scale" / args.task / f"seed{args.seed}" / args.row / f"w{key}",
         )
+        # Per value, the command too: a study filled by several invocations (say --scales 1, then
+        # 0,0.5) keeps only the latest in the top-level "command".
         study["scales"][key] = {
             "guidance_scale": w,
-            "success_rate": info["overall"]["pc_success"],
-            "episodes": info["overall"]["n_episodes"],
-            "per_episode_success": info["per_task"][0]["metrics"]["successes"]
-            if info.get("per_task")
-            else None,
-            "eval_wall_s": round(time.time() - started, 1),
-            "commands": runner.commands,
-            # Per value, since a study filled by several invocations (say --scales 1, then 0,0.5) keeps
-            # only the latest in the top-level "command".
-            "command": args.command_line,
-            "git_commit": git_commit(),
-            "machine": machine(),
+            **validation_record(info, runner, started, args.command_line, git_commit()),
         }
         study["command"] = args.command_line
         write_json_atomically(target, study)
         print(
             f"w={key}: {study['scales'][key]['success_rate']:.1f}% over {study['scales'][key]['episodes']} "
             f"validation episodes",
+            flush=True,
+        )
+    return 0
+
+
+def checkpoint_study(args: argparse.Namespace) -> int:
+    """Success of a visual row at intermediate checkpoints of its schedule, on validation seeds.
+
+    Retrains the cell's network with the cell's exact `lerobot-train` command, except for its output
+    folder and ``--save_freq`` (the cells keep only their final checkpoint), so that a cell whose
+    success falls as it trains longer can be told apart from one that never got there. The study
+    records whether the retrain logged the cell's losses, value for value, i.e. reproduced its network.
+    Resumable: training is cached like a cell's, and checkpoints already evaluated are skipped.
+    """
+    from lerobot.common.train_utils import get_step_checkpoint_dir
+
+    scale = SCALES[args.scale]
+    runner = CellRunner(
+        work=args.work.resolve(), results=args.results.resolve(), scale=scale, device=args.device
+    )
+    row = ROWS[args.row]
+    if row.policy_type == "codig_motion":
+        raise SystemExit(
+            f"--row={args.row} trains the shared motion prior, which the study would not retrain; choose a "
+            f"visual row: {[name for name, r in ROWS.items() if r.policy_type != 'codig_motion']}"
+        )
+    steps = row.training_steps(scale)
+    every = args.every or steps // 4
+    if not 0 < every < steps or steps % every:
+        raise SystemExit(
+            f"--every={every}: the {args.row} row trains {steps} steps at --scale={args.scale}; pass a "
+            f"divisor of {steps} below it (e.g. --every={steps // 4}), so that the last checkpoint is the cell's"
+        )
+    seeds = validation_seed_range(args, scale)
+    target = runner.results / "checkpoints" / f"{args.task}__{args.row}__seed{args.seed}.json"
+    study = json.loads(target.read_text()) if target.exists() else {}
+    if study and (study["validation_seeds"], study["every_steps"]) != (seeds, every):
+        raise SystemExit(
+            f"{target} was measured every {study['every_steps']} steps on seeds {study['validation_seeds']}, "
+            f"not every {every} on {seeds}; use the same --every/--seed-start/--episodes or move the file away"
+        )
+    output = runner.work / "checkpoints" / args.task / f"seed{args.seed}" / args.row
+    started = time.time()
+    visual, extra = runner.visual_training_inputs(args.task, row, args.seed)
+    runner.train(row.policy_type, visual, output / "train", args.seed, steps, extra, save_freq=every)
+    cell = cell_file(runner.results, args.task, args.row, args.seed)
+    recorded = json.loads(cell.read_text()).get("training_losses", {}) if cell.exists() else {}
+    runs = {"trained": last_checkpoint(output / "train")}
+    if row.uses_prior:
+        runs["prior"] = last_checkpoint(
+            prior_dir(runner.work, args.task, args.seed, row.motion_demos, row.prior_network_size)
+        )
+    losses = {}
+    for network, checkpoint in runs.items():
+        logged = logged_losses(checkpoint)
+        cell_losses = recorded.get(network, {}).get("losses")
+        # Equal, value for value, to the cell's: the same network (None: the cell recorded none).
+        losses[network] = {"losses": logged, "same_as_cell": logged == cell_losses if cell_losses else None}
+    if "training" not in study or runner.commands:  # a cached retrain keeps the record of its run
+        study = {
+            "task": args.task,
+            "row": args.row,
+            "train_seed": args.seed,
+            "training_steps": steps,
+            "every_steps": every,
+            "validation_seeds": seeds,
+            "training": {
+                "losses": losses,
+                "log_every_steps": log_every(steps),
+                "train_wall_s": round(time.time() - started, 1),
+                "commands": runner.commands,
+                "reused_artifacts": reused_artifacts(
+                    runner.work, runner.results, args.task, args.row, args.seed, runner.commands
+                ),
+                "command": args.command_line,
+                "git_commit": runner.commit,
+                "machine": machine(),
+            },
+            "checkpoints": {},
+        }
+        write_json_atomically(target, study)
+    for step in range(every, steps + 1, every):
+        key = str(step)
+        if key in study["checkpoints"]:
+            print(f"step {key}: done ({study['checkpoints'][key]['success_rate']:.1f}%)", flush=True)
+            continue
+        checkpoint = get_step_checkpoint_dir(output / "train", steps, step) / "pretrained_model"
+        runner.commands = []
+        evaluated = time.time()
+        info = runner.evaluate(
+            checkpoint, args.task, seeds[0], args.episodes, [], output / f"eval_step{step}"
+        )
+        study["checkpoints"][key] = {
+            "step": step,
+            **validation_record(info, runner, evaluated, args.command_line, runner.commit),
+        }
+        write_json_atomically(target, study)
+        print(
+            f"step {key}: {study['checkpoints'][key]['success_rate']:.1f}% over "
+            f"{study['checkpoints'][key]['episodes']} validation episodes",
             flush=True,
         )
     return 0
@@ -880,6 +1006,25 @@ def main(argv: list[str] | None = None) -> int:
     study.add_argument("--device", default="cpu")
     study.add_argument("--work", type=Path, default=Path("outputs/bench"))
     study.add_argument("--results", type=Path, default=Path("results/metaworld"))
+    checkpoints = commands.add_parser(
+        "checkpoints",
+        help="success of a visual row at intermediate checkpoints (retrained with --save_freq), on validation seeds",
+    )
+    checkpoints.add_argument("--task", default="box-close-v3", choices=TASKS)
+    checkpoints.add_argument("--row", default="codig", choices=sorted(ROWS))
+    checkpoints.add_argument("--seed", type=int, default=1)
+    checkpoints.add_argument(
+        "--every",
+        type=int,
+        default=None,
+        help="steps between checkpoints (default: a quarter of the schedule)",
+    )
+    checkpoints.add_argument("--seed-start", type=int, default=VALIDATION_SEEDS.start)
+    checkpoints.add_argument("--episodes", type=int, default=30)
+    checkpoints.add_argument("--scale", choices=sorted(SCALES), default="cpu")
+    checkpoints.add_argument("--device", default="cpu")
+    checkpoints.add_argument("--work", type=Path, default=Path("outputs/bench"))
+    checkpoints.add_argument("--results", type=Path, default=Path("results/metaworld"))
     args = parser.parse_args(argv)
     args.command_line = " ".join(
         ["python -m lerobot_codig.bench", *(argv if argv is not None else sys.argv[1:])]
@@ -896,6 +1041,8 @@ def main(argv: list[str] | None = None) -> int:
         return open_loop_fit(args)
     if args.command == "guidance-scale":
         return guidance_scale_study(args)
+    if args.command == "checkpoints":
+        return checkpoint_study(args)
     if args.command == "losses":
         return add_training_losses(args)
     if args.command == "artifacts":

@@ -483,6 +483,52 @@ def diagnostic_run_commands(
     ]
 
 
+def checkpoint_study_lines(results: Path) -> list[str]:
+    """The `bench checkpoints` studies: success at intermediate checkpoints, on validation seeds."""
+    studies = [json.loads(file.read_text()) for file in sorted((results / "checkpoints").glob("*.json"))]
+    if not studies:
+        return []
+    steps = sorted({int(step) for study in studies for step in study["checkpoints"]})
+
+    def same_network(study: dict) -> str:
+        verdicts = {True: "yes", False: "no", None: "—"}
+        return " / ".join(
+            verdicts[study["training"]["losses"][network]["same_as_cell"]]
+            for network in ("trained", "prior")
+            if network in study["training"]["losses"]
+        )
+
+    lines = [
+        "## Diagnostic: success at intermediate checkpoints, on validation seeds",
+        "",
+        "Success (%) of a row's network retrained with the cell's exact `lerobot-train` command but for "
+        "`--save_freq` (`python -m lerobot_codig.bench checkpoints`), at checkpoints along its schedule, on "
+        "validation seeds from the demonstration range, never the evaluation seeds above. The learning rate "
+        "follows the cosine schedule of the whole run, so an early checkpoint is not a shorter run's end. "
+        '"Same losses as the cell" compares the retrain\'s logged losses, value for value, with those the '
+        "cell recorded (trained network / prior): yes means the retrain reproduced the cell's networks.",
+        "",
+        "| task | row | seed | validation seeds | "
+        + " | ".join(f"step {step}" for step in steps)
+        + " | same losses as the cell |",
+        "|" + "---|" * (len(steps) + 5),
+    ]
+    for study in studies:
+        values = [
+            f"{study['checkpoints'][str(step)]['success_rate']:.0f}"
+            if str(step) in study["checkpoints"]
+            else "—"
+            for step in steps
+        ]
+        first, last = study["validation_seeds"]
+        episodes = next(iter(study["checkpoints"].values()))["episodes"] if study["checkpoints"] else 0
+        lines.append(
+            f"| {study['task']} | {ROWS[study['row']].label} | {study['train_seed']} | "
+            f"{first}-{last} ({episodes} episodes) | " + " | ".join(values) + f" | {same_network(study)} |"
+        )
+    return [*lines, ""]
+
+
 def write_report(results: Path, output: Path) -> int:
     cells = load_cells(results)
     every = [cell for group in cells.values() for cell in group]
@@ -601,6 +647,7 @@ def write_report(results: Path, output: Path) -> int:
                 f"{first}-{last} ({episodes} episodes) | " + " | ".join(values) + " |"
             )
         lines.append("")
+    lines += checkpoint_study_lines(results)
     if notes_file.exists():
         lines += ["## Findings", "", notes_file.read_text().strip(), ""]
     lines += [
@@ -612,6 +659,7 @@ def write_report(results: Path, output: Path) -> int:
         "python -m lerobot_codig.bench run --scale cpu --seeds 2,3 # more training seeds",
         "python -m lerobot_codig.bench guidance-scale --task door-close-v3   # diagnostic, validation seeds",
         "python -m lerobot_codig.bench fit --task door-close-v3              # diagnostic, training frames",
+        "python -m lerobot_codig.bench checkpoints --task door-close-v3 --row codig_4x --seed 3  # diagnostic",
         *diagnostic_run_commands(cells, (PRETRAINING, LONGER_TRAINING)),
         "python -m lerobot_codig.bench report",
         "```",

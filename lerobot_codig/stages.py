@@ -42,8 +42,10 @@ def lerobot_train_command(
     seed: int,
     device: str,
     extra: list[str],
+    save_freq: int | None = None,
 ) -> list[str]:
-    """One ``lerobot-train`` run on a local dataset, saving only at the end, without W&B or the Hub."""
+    """One ``lerobot-train`` run on a local dataset, without W&B or the Hub, saving only at the end
+    unless ``save_freq`` asks for intermediate checkpoints too."""
     return [
         bin_path("lerobot-train"),
         f"--policy.type={policy_type}",
@@ -52,7 +54,7 @@ def lerobot_train_command(
         f"--output_dir={output}",
         f"--steps={steps}",
         f"--batch_size={batch_size}",
-        f"--save_freq={steps}",
+        f"--save_freq={save_freq or steps}",
         f"--log_freq={log_freq}",
         "--num_workers=0",
         f"--seed={seed}",

@@ -322,6 +322,63 @@ def test_guidance_scale_study_on_validation_seeds(smoke_work, tmp_path, capsys):
         bench.main(["guidance-scale", "--row=dit", *common])
 
 
+@pytest.mark.slow
+def test_checkpoint_study_retrains_the_cell_and_scores_each_checkpoint_on_validation_seeds(
+    smoke_work, tmp_path, capsys
+):
+    """The retrain is the cell's network (same losses, bitwise the same final weights), saved along
+    the way; each checkpoint is evaluated on validation seeds, once, even over two invocations."""
+    from safetensors.torch import load_file
+
+    work, results = smoke_work[0], tmp_path / "results"
+    common = [f"--work={work}", f"--results={results}", "--scale=smoke"]
+    assert bench.main(smoke_cell_arguments("codig", work, results)) == 0
+    study = ["checkpoints", "--task=box-close-v3", "--row=codig", "--every=2", "--episodes=2", *common]
+    assert bench.main(study) == 0
+    result = json.loads((results / "checkpoints/box-close-v3__codig__seed1.json").read_text())
+    assert result["validation_seeds"] == [500, 501] and sorted(result["checkpoints"]) == ["2", "4"]
+    losses = result["training"]["losses"]
+    assert losses["trained"]["same_as_cell"] is True and losses["prior"]["same_as_cell"] is True
+    assert len(losses["trained"]["losses"]) == 4
+    (train,) = result["training"]["commands"]  # the prior and demos are the cell's, reused
+    assert "--save_freq=2" in train.split() and f"--output_dir={work.resolve()}/checkpoints/" in train
+    # The cell's own training command, recorded beside its run (an earlier test may have trained it).
+    cell_train = bench.command_record(
+        bench.training_log(work / "runs/box-close-v3/seed1/codig/train")
+    ).read_text()
+    differs = {flag.split("=")[0] for flag in set(train.split()) ^ set(cell_train.split())}
+    assert differs == {"--output_dir", "--save_freq"}
+    for step in ("2", "4"):
+        (evaluation,) = result["checkpoints"][step]["commands"]
+        assert (
+            "--seed=500" in evaluation.split() and f"checkpoints/00000{step}/pretrained_model" in evaluation
+        )
+
+    retrained = work / "checkpoints/box-close-v3/seed1/codig/train/checkpoints"
+    final = load_file(retrained / "000004/pretrained_model/model.safetensors")
+    early = load_file(retrained / "000002/pretrained_model/model.safetensors")
+    cells = load_file(
+        bench.last_checkpoint(work / "runs/box-close-v3/seed1/codig/train") / "model.safetensors"
+    )
+    assert final.keys() == cells.keys() and all(torch.equal(final[k], cells[k]) for k in final)
+    assert any(not torch.equal(final[k], early[k]) for k in final if "guidance" in k)
+
+    capsys.readouterr()
+    assert bench.main(study) == 0  # resumes: nothing retrained or re-evaluated
+    assert "step 2: done" in capsys.readouterr().out
+    assert json.loads((results / "checkpoints/box-close-v3__codig__seed1.json").read_text()) == result
+    report = tmp_path / "RESULTS.md"
+    assert bench.main(["report", f"--results={results}", f"--output={report}"]) == 0
+    row = f"| box-close-v3 | CoDiG | 1 | 500-501 (2 episodes) | {result['checkpoints']['2']['success_rate']:.0f} |"
+    assert row in report.read_text() and "| yes / yes |" in report.read_text()
+    with pytest.raises(SystemExit, match="pass a divisor of 4"):
+        bench.main([*study, "--every=3"])
+    with pytest.raises(SystemExit, match="measured every 2 steps"):
+        bench.main([*study, "--every=1"])
+    with pytest.raises(SystemExit, match="trains the shared motion prior"):
+        bench.main(["checkpoints", "--row=mm", *common])
+
+
 def test_fisher_exact_p_matches_known_values():
     assert fisher_exact_p(3, 50, 0, 50) == pytest.approx(8 / 33)  # 0.2424: 3 of 3 successes in one row
     assert fisher_exact_p(10, 50, 30, 50) == pytest.approx(8.3e-05, rel=0.01)
