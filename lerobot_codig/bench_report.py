@@ -506,7 +506,8 @@ def checkpoint_study_lines(results: Path) -> list[str]:
         "validation seeds from the demonstration range, never the evaluation seeds above. The learning rate "
         "follows the cosine schedule of the whole run, so an early checkpoint is not a shorter run's end. "
         '"Same losses as the cell" compares the retrain\'s logged losses, value for value, with those the '
-        "cell recorded (trained network / prior): yes means the retrain reproduced the cell's networks.",
+        "cell recorded (trained network / prior): yes means it reproduced the cell's networks as far as the "
+        "logs can tell (the end-to-end test checks that the final weights are then bitwise the cell's).",
         "",
         "| task | row | seed | validation seeds | "
         + " | ".join(f"step {step}" for step in steps)
