@@ -838,6 +838,19 @@ def checkpoint_study(args: argparse.Namespace) -> int:
         # Equal, value for value, to the cell's: the same network (None: the cell recorded none).
         losses[network] = {"losses": logged, "same_as_cell": logged == cell_losses if cell_losses else None}
     if "training" not in study or runner.commands:  # a cached retrain keeps the record of its run
+        trained_here = any(f"--output_dir={output / 'train'}" in c.split() for c in runner.commands)
+        reused = reused_artifacts(
+            runner.work, runner.results, args.task, args.row, args.seed, runner.commands
+        )
+        if not trained_here:  # a retrain cached by an earlier study whose result file is gone
+            record = command_record(training_log(output / "train"))
+            reused.append(
+                {
+                    "artifact": str(output / "train"),
+                    "commands": [record.read_text().strip()],
+                    "recorded_in": [str(record)],
+                }
+            )
         study = {
             "task": args.task,
             "row": args.row,
@@ -848,11 +861,9 @@ def checkpoint_study(args: argparse.Namespace) -> int:
             "training": {
                 "losses": losses,
                 "log_every_steps": log_every(steps),
-                "train_wall_s": round(time.time() - started, 1),
+                "train_wall_s": round(time.time() - started, 1) if trained_here else None,
                 "commands": runner.commands,
-                "reused_artifacts": reused_artifacts(
-                    runner.work, runner.results, args.task, args.row, args.seed, runner.commands
-                ),
+                "reused_artifacts": reused,
                 "command": args.command_line,
                 "git_commit": runner.commit,
                 "machine": machine(),

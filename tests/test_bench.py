@@ -367,6 +367,15 @@ def test_checkpoint_study_retrains_the_cell_and_scores_each_checkpoint_on_valida
     assert bench.main(study) == 0  # resumes: nothing retrained or re-evaluated
     assert "step 2: done" in capsys.readouterr().out
     assert json.loads((results / "checkpoints/box-close-v3__codig__seed1.json").read_text()) == result
+    # Without its result file, the cached retrain is scored again and named as reused, with its command.
+    (results / "checkpoints/box-close-v3__codig__seed1.json").unlink()
+    assert bench.main(study) == 0
+    rescored = json.loads((results / "checkpoints/box-close-v3__codig__seed1.json").read_text())
+    assert rescored["training"]["commands"] == [] and rescored["training"]["train_wall_s"] is None
+    assert rescored["training"]["reused_artifacts"][-1]["commands"] == [train]
+    assert {step: scored["per_episode_success"] for step, scored in rescored["checkpoints"].items()} == {
+        step: scored["per_episode_success"] for step, scored in result["checkpoints"].items()
+    }
     report = tmp_path / "RESULTS.md"
     assert bench.main(["report", f"--results={results}", f"--output={report}"]) == 0
     row = f"| box-close-v3 | CoDiG | 1 | 500-501 (2 episodes) | {result['checkpoints']['2']['success_rate']:.0f} |"
