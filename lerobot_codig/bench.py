@@ -466,10 +466,13 @@ def logged_losses(checkpoint: Path) -> list[float]:
     return [float(loss) for loss in re.findall(r"\bstep:\S+\s.*?\bloss:([-+0-9.eE]+)", log.read_text())]
 
 
-def training_losses(work: Path, task: str, seed: int, row_name: str, scale: Scale) -> dict:
+def training_losses(
+    work: Path, task: str, seed: int, row_name: str, scale: Scale, trained_output: Path | None = None
+) -> dict:
     """Is a row still learning when its schedule ends? The losses logged for the network a cell
     trained (``trained``; for MM, its prior) and for the motion prior it composes with or starts
-    from (``prior``)."""
+    from (``prior``). ``trained_output``: a retrain of the cell's network elsewhere (the checkpoint
+    study's), instead of the cell's own run."""
     row = ROWS[row_name]
 
     def run_losses(output: Path, steps: int) -> dict:
@@ -479,7 +482,7 @@ def training_losses(work: Path, task: str, seed: int, row_name: str, scale: Scal
     prior = prior_dir(work, task, seed, row.motion_demos, row.prior_network_size)
     if row.policy_type == "codig_motion":
         return {"trained": run_losses(prior, row.training_steps(scale))}
-    trained = cell_run_dir(work, task, seed, row_name) / "train"
+    trained = trained_output or cell_run_dir(work, task, seed, row_name) / "train"
     losses = {"trained": run_losses(trained, row.training_steps(scale))}
     if row.uses_prior:
         losses["prior"] = run_losses(prior, scale.motion_steps)
@@ -826,17 +829,16 @@ def checkpoint_study(args: argparse.Namespace) -> int:
     runner.train(row.policy_type, visual, output / "train", args.seed, steps, extra, save_freq=every)
     cell = cell_file(runner.results, args.task, args.row, args.seed)
     recorded = json.loads(cell.read_text()).get("training_losses", {}) if cell.exists() else {}
-    runs = {"trained": last_checkpoint(output / "train")}
-    if row.uses_prior:
-        runs["prior"] = last_checkpoint(
-            prior_dir(runner.work, args.task, args.seed, row.motion_demos, row.prior_network_size)
-        )
     losses = {}
-    for network, checkpoint in runs.items():
-        logged = logged_losses(checkpoint)
+    for network, found in training_losses(
+        runner.work, args.task, args.seed, args.row, scale, trained_output=output / "train"
+    ).items():
         cell_losses = recorded.get(network, {}).get("losses")
         # Equal, value for value, to the cell's: the same network (None: the cell recorded none).
-        losses[network] = {"losses": logged, "same_as_cell": logged == cell_losses if cell_losses else None}
+        losses[network] = {
+            "losses": found["losses"],
+            "same_as_cell": found["losses"] == cell_losses if cell_losses else None,
+        }
     if "training" not in study or runner.commands:  # a cached retrain keeps the record of its run
         trained_here = any(f"--output_dir={output / 'train'}" in c.split() for c in runner.commands)
         reused = reused_artifacts(
@@ -960,6 +962,19 @@ def open_loop_fit(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_validation_study_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of a study of one trained cell on validation seeds (guidance-scale, checkpoints)."""
+    parser.add_argument("--task", default="box-close-v3", choices=TASKS)
+    parser.add_argument("--row", default="codig", choices=sorted(ROWS))
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--seed-start", type=int, default=VALIDATION_SEEDS.start)
+    parser.add_argument("--episodes", type=int, default=30)
+    parser.add_argument("--scale", choices=sorted(SCALES), default="cpu")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--work", type=Path, default=Path("outputs/bench"))
+    parser.add_argument("--results", type=Path, default=Path("results/metaworld"))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -1005,37 +1020,21 @@ def main(argv: list[str] | None = None) -> int:
     study = commands.add_parser(
         "guidance-scale", help="success of a trained CoDiG cell against w (Eq. 14), on validation seeds"
     )
-    study.add_argument("--task", default="box-close-v3", choices=TASKS)
-    study.add_argument("--row", default="codig", choices=sorted(ROWS))
-    study.add_argument("--seed", type=int, default=1)
+    add_validation_study_arguments(study)
     study.add_argument(
         "--scales", type=lambda s: [float(x) for x in s.split(",")], default=[0.0, 0.5, 1.0, 1.5]
     )
-    study.add_argument("--seed-start", type=int, default=VALIDATION_SEEDS.start)
-    study.add_argument("--episodes", type=int, default=30)
-    study.add_argument("--scale", choices=sorted(SCALES), default="cpu")
-    study.add_argument("--device", default="cpu")
-    study.add_argument("--work", type=Path, default=Path("outputs/bench"))
-    study.add_argument("--results", type=Path, default=Path("results/metaworld"))
     checkpoints = commands.add_parser(
         "checkpoints",
         help="success of a visual row at intermediate checkpoints (retrained with --save_freq), on validation seeds",
     )
-    checkpoints.add_argument("--task", default="box-close-v3", choices=TASKS)
-    checkpoints.add_argument("--row", default="codig", choices=sorted(ROWS))
-    checkpoints.add_argument("--seed", type=int, default=1)
+    add_validation_study_arguments(checkpoints)
     checkpoints.add_argument(
         "--every",
         type=int,
         default=None,
         help="steps between checkpoints (default: a quarter of the schedule)",
     )
-    checkpoints.add_argument("--seed-start", type=int, default=VALIDATION_SEEDS.start)
-    checkpoints.add_argument("--episodes", type=int, default=30)
-    checkpoints.add_argument("--scale", choices=sorted(SCALES), default="cpu")
-    checkpoints.add_argument("--device", default="cpu")
-    checkpoints.add_argument("--work", type=Path, default=Path("outputs/bench"))
-    checkpoints.add_argument("--results", type=Path, default=Path("results/metaworld"))
     args = parser.parse_args(argv)
     args.command_line = " ".join(
         ["python -m lerobot_codig.bench", *(argv if argv is not None else sys.argv[1:])]
